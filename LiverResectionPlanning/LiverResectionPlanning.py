@@ -1,0 +1,1 @@
+"""LiverResectionPlanning Slicer module (the full module replaces this placeholder)."""

@@ -1,0 +1,1 @@
+"""Slicer adapters between MRML nodes and liverplan objects (no qt here)."""

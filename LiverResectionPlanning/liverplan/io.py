@@ -1,0 +1,407 @@
+"""Reading and writing meshes, images and patient cases.
+
+Meshes: .vtk (legacy), .vtp, .stl, .ply, .obj. Images: anything SimpleITK reads
+(.nrrd, .nii, .nii.gz, .mha, .seg.nrrd). Every write is atomic (a temporary file in the
+same folder, then a rename), so an interrupted run never leaves a half-written file.
+Every unusable input raises :class:`liverplan.InputError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import re
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import SimpleITK as sitk
+import vtk
+
+from .case import FIRST_TUMOUR_VALUE, LIVER_VALUE, Case
+from .errors import InputError
+from .geometry import clean_triangulate, drop_small_regions, points_of, split_regions, surface_from_label
+
+__all__ = [
+    "MESH_SUFFIXES",
+    "IMAGE_SUFFIXES",
+    "read_mesh",
+    "write_mesh",
+    "read_image",
+    "write_image",
+    "read_case",
+    "atomic_path",
+    "write_text",
+    "sha256_of",
+    "segment_names",
+]
+
+MESH_SUFFIXES = (".vtk", ".vtp", ".stl", ".ply", ".obj")
+IMAGE_SUFFIXES = (".seg.nrrd", ".nrrd", ".nhdr", ".nii.gz", ".nii", ".mha", ".mhd")
+
+_MESH_READERS = {
+    ".vtk": vtk.vtkPolyDataReader,
+    ".vtp": vtk.vtkXMLPolyDataReader,
+    ".stl": vtk.vtkSTLReader,
+    ".ply": vtk.vtkPLYReader,
+    ".obj": vtk.vtkOBJReader,
+}
+
+
+def _suffix(path: Path, known: tuple[str, ...]) -> str:
+    name = path.name.lower()
+    for suffix in known:
+        if name.endswith(suffix):
+            return suffix
+    return path.suffix.lower()
+
+
+class _VtkErrorCatcher:
+    """Collects VTK error messages (VTK reports read failures there, not as exceptions)."""
+
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+
+    def __call__(self, caller, event) -> None:  # vtk observer signature
+        self.messages.append(str(event))
+
+    @contextlib.contextmanager
+    def watching(self, algorithm) -> Iterator[None]:
+        tags = [algorithm.AddObserver("ErrorEvent", self), algorithm.AddObserver("WarningEvent", self)]
+        output_window = vtk.vtkOutputWindow.GetInstance()
+        previous = vtk.vtkObject.GetGlobalWarningDisplay()
+        vtk.vtkObject.GlobalWarningDisplayOff()
+        try:
+            yield
+        finally:
+            vtk.vtkObject.SetGlobalWarningDisplay(previous)
+            for tag in tags:
+                algorithm.RemoveObserver(tag)
+            del output_window
+
+
+def read_mesh(path, *, min_triangles: int = 1) -> vtk.vtkPolyData:
+    """Read a triangle mesh (.vtk, .vtp, .stl, .ply, .obj) and check it.
+
+    Polygons are triangulated and duplicate points merged. The file's coordinates are taken
+    as they are (mesh files carry no frame: see DESIGN.md).
+
+    Raises
+    ------
+    InputError
+        Missing, unreadable, empty, non-triangle (after triangulation: no polygons) or
+        non-finite meshes, naming the file.
+    """
+    path = Path(path)
+    suffix = _suffix(path, MESH_SUFFIXES)
+    if suffix not in _MESH_READERS:
+        raise InputError(f"{path}: unknown mesh format {suffix!r}; use one of {', '.join(MESH_SUFFIXES)}")
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: the file is empty")
+    if suffix == ".vtk" and not _looks_like_legacy_polydata(path):
+        raise InputError(f"{path}: not a legacy VTK polydata file (no 'DATASET POLYDATA' header)")
+    reader = _MESH_READERS[suffix]()
+    reader.SetFileName(str(path))
+    catcher = _VtkErrorCatcher()
+    with catcher.watching(reader):
+        reader.Update()
+    polydata = reader.GetOutput()
+    if catcher.messages and (polydata is None or polydata.GetNumberOfPoints() == 0):
+        raise InputError(f"{path}: could not be read as a mesh (truncated or corrupt file)")
+    if polydata is None or polydata.GetNumberOfPoints() == 0:
+        raise InputError(f"{path}: the mesh has no points")
+    points = points_of(polydata)
+    if not np.all(np.isfinite(points)):
+        raise InputError(f"{path}: the mesh has NaN or infinite point coordinates")
+    mesh = clean_triangulate(polydata)
+    if mesh.GetNumberOfPolys() < min_triangles:
+        raise InputError(f"{path}: the file holds no triangles (points or lines only): a surface mesh is needed")
+    if catcher.messages:
+        raise InputError(f"{path}: the reader reported an error ({catcher.messages[0]}); the file may be truncated")
+    return mesh
+
+
+def _looks_like_legacy_polydata(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        head = handle.read(1024)
+    if not head.startswith(b"# vtk DataFile"):
+        return False
+    return b"POLYDATA" in head.upper()
+
+
+@contextlib.contextmanager
+def atomic_path(path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+
+    The temporary name keeps the file's suffixes so format-by-extension writers work.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    suffix = "".join(path.suffixes) or ".tmp"
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name.split('.')[0]}-", suffix=suffix)
+    os.close(handle)
+    temporary_path = Path(temporary)
+    try:
+        yield temporary_path
+        os.replace(temporary_path, path)
+    finally:
+        if temporary_path.exists():
+            temporary_path.unlink()
+
+
+def write_text(path, text: str) -> Path:
+    """Write a text file atomically (UTF-8)."""
+    with atomic_path(path) as temporary:
+        temporary.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def write_mesh(polydata: vtk.vtkPolyData, path) -> Path:
+    """Write a mesh atomically; the format follows the suffix (.vtk, .vtp, .stl, .ply, .obj)."""
+    path = Path(path)
+    suffix = _suffix(path, MESH_SUFFIXES)
+    writers = {
+        ".vtk": vtk.vtkPolyDataWriter,
+        ".vtp": vtk.vtkXMLPolyDataWriter,
+        ".stl": vtk.vtkSTLWriter,
+        ".ply": vtk.vtkPLYWriter,
+        ".obj": vtk.vtkOBJWriter,
+    }
+    if suffix not in writers:
+        raise InputError(f"{path}: unknown mesh format {suffix!r}; use one of {', '.join(MESH_SUFFIXES)}")
+    with atomic_path(path) as temporary:
+        writer = writers[suffix]()
+        writer.SetFileName(str(temporary))
+        writer.SetInputData(polydata)
+        if suffix == ".vtk":
+            writer.SetFileVersion(42)  # readable by Slicer and older VTK
+        if writer.Write() != 1:
+            raise InputError(f"{path}: could not write the mesh")
+    return path
+
+
+def read_image(path) -> sitk.Image:
+    """Read an image with SimpleITK (its physical space: LPS, mm)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: the file is empty")
+    try:
+        image = sitk.ReadImage(str(path))
+    except RuntimeError as exc:
+        first_line = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unknown error"
+        raise InputError(f"{path}: could not be read as an image ({first_line})") from None
+    if image.GetDimension() != 3:
+        raise InputError(f"{path}: a 3D image is needed, this one has {image.GetDimension()} dimensions")
+    return image
+
+
+def write_image(image: sitk.Image, path, *, compress: bool = True) -> Path:
+    """Write an image atomically; the format follows the suffix."""
+    path = Path(path)
+    with atomic_path(path) as temporary:
+        try:
+            sitk.WriteImage(image, str(temporary), useCompression=compress)
+        except RuntimeError as exc:
+            raise InputError(f"{path}: could not write the image ({exc})") from None
+    return path
+
+
+def sha256_of(path) -> str:
+    """SHA-256 of a file's bytes (the plan's record of its inputs)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def segment_names(image: sitk.Image) -> dict[str, int]:
+    """Segment name -> label value of a Slicer .seg.nrrd (its ``SegmentN_*`` metadata).
+
+    Only segments of layer 0 are returned (overlapping segments on other layers are not
+    supported: export the segmentation as one labelmap in Slicer instead).
+    """
+    names: dict[str, int] = {}
+    for key in image.GetMetaDataKeys():
+        match = re.fullmatch(r"Segment(\d+)_Name", key)
+        if not match:
+            continue
+        index = match.group(1)
+        layer_key, value_key = f"Segment{index}_Layer", f"Segment{index}_LabelValue"
+        if image.HasMetaDataKey(layer_key) and image.GetMetaData(layer_key).strip() not in ("", "0"):
+            raise InputError("the .seg.nrrd has overlapping segments (several layers): export it as a labelmap")
+        value = int(image.GetMetaData(value_key)) if image.HasMetaDataKey(value_key) else int(index) + 1
+        names[image.GetMetaData(key)] = value
+    return names
+
+
+# Structure roles recognised in file and segment names (case-insensitive).
+_ROLE_PATTERNS = {
+    "tumour": re.compile(r"tumou?r|lesion|metasta", re.IGNORECASE),
+    "portal": re.compile(r"portal", re.IGNORECASE),
+    "hepatic": re.compile(r"hepatic", re.IGNORECASE),
+    "cyst": re.compile(r"cyst", re.IGNORECASE),
+    "liver": re.compile(r"liver|parenchyma", re.IGNORECASE),
+}
+
+
+def _role_of(name: str) -> str | None:
+    # Order matters: "liver_tumours" is a tumour file, "liver" alone the parenchyma.
+    for role in ("tumour", "portal", "hepatic", "cyst", "liver"):
+        if _ROLE_PATTERNS[role].search(name):
+            return role
+    return None
+
+
+def _stem(path: Path) -> str:
+    name = path.name
+    for suffix in MESH_SUFFIXES + IMAGE_SUFFIXES:
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
+
+
+def read_case(folder, *, name: str | None = None, min_region_ml: float = 0.001) -> Case:
+    """Read a patient folder into a :class:`Case`.
+
+    Files are recognised by name, case-insensitively: ``*liver*`` (parenchyma),
+    ``*tumor*`` / ``*tumour*`` / ``*lesion*`` (one or more tumours), ``*portal*``,
+    ``*hepatic*``; cysts are ignored. Either meshes (.vtk, .vtp, .stl, .ply, .obj) or label
+    images: one image per structure, or one Slicer ``.seg.nrrd`` whose segment names say
+    the structures. A labelmap-only case gets its meshes from :func:`surface_from_label`.
+    Regions of the liver mesh enclosing less than ``min_region_ml`` (zero-volume slivers,
+    a real-data quirk) are dropped; each region of the tumour file is one tumour.
+
+    Raises
+    ------
+    InputError
+        The folder is missing, has no liver, or a file is unusable.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder (a case is a folder of liver/tumour/vessel files)")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    meshes = {p: _role_of(_stem(p)) for p in files if _suffix(p, MESH_SUFFIXES) in MESH_SUFFIXES}
+    images = {p: _role_of(_stem(p)) for p in files if _suffix(p, IMAGE_SUFFIXES) in IMAGE_SUFFIXES}
+    seg_files = [p for p in images if p.name.lower().endswith(".seg.nrrd")]
+    case_name = name or folder.name
+    if any(role == "liver" for role in meshes.values()):
+        return _case_from_meshes(case_name, meshes, images, min_region_ml)
+    if seg_files:
+        return _case_from_segmentation(case_name, seg_files[0], meshes)
+    if any(role == "liver" for role in images.values()):
+        return _case_from_label_files(case_name, images, meshes)
+    raise InputError(f"{folder}: no liver file found (expected a file whose name contains 'liver')")
+
+
+def _case_from_meshes(case_name, meshes, images, min_region_ml) -> Case:
+    liver = None
+    tumour_list: list[vtk.vtkPolyData] = []
+    vessels: dict[str, vtk.vtkPolyData] = {}
+    sources: dict[str, str] = {}
+    for path, role in meshes.items():
+        if role is None or role == "cyst":
+            continue
+        mesh = read_mesh(path)
+        if role == "liver":
+            if liver is not None:
+                raise InputError(f"{path}: a second liver file; keep one liver file per case folder")
+            liver = drop_small_regions(mesh, min_volume_mm3=min_region_ml * 1000.0)
+            sources["liver"] = str(path)
+        elif role == "tumour":
+            found = split_regions(mesh, min_volume_mm3=min_region_ml * 1000.0)
+            if not found:
+                raise InputError(f"{path}: the tumour mesh encloses no volume (is it closed?)")
+            tumour_list.extend(found)
+            sources[f"tumour:{path.name}"] = str(path)
+        else:
+            vessels[role] = mesh
+            sources[role] = str(path)
+    liver_label = None
+    label_files = [p for p, role in images.items() if role == "liver"]
+    if label_files:
+        liver_label = read_image(label_files[0])
+        sources["liver_label"] = str(label_files[0])
+    return Case(case_name, liver, tumour_list, vessels, liver_label=liver_label, sources=sources)
+
+
+def _label_mesh(image: sitk.Image, values, path) -> vtk.vtkPolyData:
+    try:
+        return surface_from_label(image, values)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+def _case_from_segmentation(case_name, path: Path, meshes) -> Case:
+    image = read_image(path)
+    names = segment_names(image)
+    if not names:
+        raise InputError(f"{path}: the .seg.nrrd has no segment names")
+    roles: dict[str, list[int]] = {}
+    for segment, value in names.items():
+        role = _role_of(segment)
+        if role:
+            roles.setdefault(role, []).append(value)
+    if "liver" not in roles:
+        raise InputError(f"{path}: no segment named like 'liver' (segments: {', '.join(names)})")
+    array = sitk.GetArrayViewFromImage(image)
+    label = np.zeros(array.shape, np.uint8)
+    label[np.isin(array, roles["liver"])] = LIVER_VALUE
+    for index, value in enumerate(roles.get("tumour", [])):
+        label[array == value] = FIRST_TUMOUR_VALUE + index
+    return _case_from_label_array(case_name, label, image, path, roles, array)
+
+
+def _case_from_label_files(case_name, images, meshes) -> Case:
+    liver_path = next(p for p, role in images.items() if role == "liver")
+    liver_image = read_image(liver_path)
+    label = (sitk.GetArrayViewFromImage(liver_image) > 0).astype(np.uint8)
+    sources = {"liver_label": str(liver_path)}
+    vessel_arrays = {}
+    tumour_count = 0
+    for path, role in images.items():
+        if role in (None, "liver", "cyst"):
+            continue
+        image = read_image(path)
+        if image.GetSize() != liver_image.GetSize():
+            raise InputError(f"{path}: not on the liver image's grid ({image.GetSize()} vs {liver_image.GetSize()})")
+        array = sitk.GetArrayViewFromImage(image)
+        if role == "tumour":
+            # Each label value of a tumour image is one tumour.
+            for value in np.unique(array[array > 0]):
+                label[array == value] = FIRST_TUMOUR_VALUE + tumour_count
+                tumour_count += 1
+        else:
+            vessel_arrays[role] = (array > 0).astype(np.uint8)
+        sources[role if role != "tumour" else f"tumour:{path.name}"] = str(path)
+    case = _case_from_label_array(case_name, label, liver_image, liver_path, {}, None)
+    vessels = {}
+    for role, array in vessel_arrays.items():
+        vessel_image = sitk.GetImageFromArray(array)
+        vessel_image.CopyInformation(liver_image)
+        vessels[role] = _label_mesh(vessel_image, 1, sources[role])
+    return Case(case.name, case.liver, case.tumours, vessels, liver_label=case.liver_label, sources=sources)
+
+
+def _case_from_label_array(case_name, label, reference, path, roles, source_array) -> Case:
+    liver_label = sitk.GetImageFromArray(label)
+    liver_label.CopyInformation(reference)
+    if not (label > 0).any():
+        raise InputError(f"{path}: the liver label is empty")
+    tumour_values = sorted(int(v) for v in np.unique(label) if v >= FIRST_TUMOUR_VALUE)
+    liver = _label_mesh(liver_label, [LIVER_VALUE, *tumour_values], path)
+    tumours = [_label_mesh(liver_label, value, path) for value in tumour_values]
+    vessels = {}
+    if source_array is not None:
+        for role in ("portal", "hepatic"):
+            if role in roles:
+                vessel = sitk.GetImageFromArray(np.isin(source_array, roles[role]).astype(np.uint8))
+                vessel.CopyInformation(reference)
+                vessels[role] = _label_mesh(vessel, 1, path)
+    return Case(case_name, liver, tumours, vessels, liver_label=liver_label, sources={"labels": str(path)})

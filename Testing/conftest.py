@@ -1,0 +1,37 @@
+"""Shared fixtures: phantoms and the real patient data (LIVERPLAN_DATA)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+
+def data_folder() -> Path | None:
+    """The real data folder, or None when LIVERPLAN_DATA is unset or missing."""
+    value = os.environ.get("LIVERPLAN_DATA")
+    if not value:
+        return None
+    path = Path(value)
+    return path if path.is_dir() else None
+
+
+@pytest.fixture(scope="session")
+def case_a_dir() -> Path:
+    """Folder of the real liver-case-a, or a visible skip."""
+    folder = data_folder()
+    if folder is None:
+        pytest.skip("LIVERPLAN_DATA is not set (point it at shared/data to run real-data tests)")
+    case_dir = folder / "liver-case-a"
+    if not (case_dir / "liver.vtk").is_file():
+        pytest.skip(f"{case_dir}/liver.vtk is missing")
+    return case_dir
+
+
+@pytest.fixture(scope="session")
+def case_a(case_a_dir):
+    """The real liver-case-a read by liverplan.io.read_case."""
+    from liverplan.io import read_case
+
+    return read_case(case_a_dir)
