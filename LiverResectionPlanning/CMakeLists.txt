@@ -13,6 +13,8 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/geometry.py
   liverplan/io.py
   liverplan/phantom.py
+  liverplan/stattests.py
+  liverplan/study.py
   )
 
 set(MODULE_PYTHON_RESOURCES
