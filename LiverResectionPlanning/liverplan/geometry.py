@@ -33,6 +33,7 @@ __all__ = [
     "split_regions",
     "lps_to_ras",
     "ras_to_lps",
+    "flip_frame",
     "index_to_physical_matrix",
     "physical_to_index",
     "index_to_physical",
@@ -289,6 +290,13 @@ def lps_to_ras(points) -> np.ndarray:
 def ras_to_lps(points) -> np.ndarray:
     """Convert (n, 3) points from RAS to LPS (negate x and y). Its own inverse."""
     return as_points(points) @ LPS_TO_RAS
+
+
+def flip_frame(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
+    """A copy of a mesh converted between LPS and RAS (x and y negated; orientation kept)."""
+    matrix = np.eye(4)
+    matrix[:3, :3] = LPS_TO_RAS
+    return _transform_points(polydata, matrix)
 
 
 def index_to_physical_matrix(image: sitk.Image) -> np.ndarray:

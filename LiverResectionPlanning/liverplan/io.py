@@ -36,6 +36,10 @@ __all__ = [
     "write_text",
     "sha256_of",
     "segment_names",
+    "read_case_files",
+    "case_from_ras",
+    "read_markups",
+    "case_info",
 ]
 
 MESH_SUFFIXES = (".vtk", ".vtp", ".stl", ".ply", ".obj")
@@ -405,3 +409,104 @@ def _case_from_label_array(case_name, label, reference, path, roles, source_arra
                 vessel.CopyInformation(reference)
                 vessels[role] = _label_mesh(vessel, 1, path)
     return Case(case_name, liver, tumours, vessels, liver_label=liver_label, sources={"labels": str(path)})
+
+
+def read_case_files(*, liver, tumours=(), portal=None, hepatic=None, name: str | None = None,
+                    min_region_ml: float = 0.001) -> Case:
+    """A case from explicit mesh files (the command line's ``--liver/--tumour/...``)."""
+    liver_path = Path(liver)
+    sources = {"liver": str(liver_path)}
+    liver_mesh = drop_small_regions(read_mesh(liver_path), min_volume_mm3=min_region_ml * 1000.0)
+    tumour_meshes = []
+    for path in map(Path, tumours):
+        found = split_regions(read_mesh(path), min_volume_mm3=min_region_ml * 1000.0)
+        if not found:
+            raise InputError(f"{path}: the tumour mesh encloses no volume (is it closed?)")
+        tumour_meshes.extend(found)
+        sources[f"tumour:{path.name}"] = str(path)
+    vessels = {}
+    for role, path in (("portal", portal), ("hepatic", hepatic)):
+        if path is not None:
+            vessels[role] = read_mesh(path)
+            sources[role] = str(path)
+    return Case(name or liver_path.parent.name or "case", liver_mesh, tumour_meshes, vessels, sources=sources)
+
+
+def case_from_ras(case: Case) -> Case:
+    """The case with its meshes' coordinates converted from RAS to LPS (``--mesh-frame ras``).
+
+    Label images keep their own (LPS) physical space and are not touched.
+    """
+    from dataclasses import replace
+
+    from .geometry import flip_frame
+
+    return replace(
+        case,
+        liver=flip_frame(case.liver),
+        tumours=[flip_frame(t) for t in case.tumours],
+        vessels={k: flip_frame(v) for k, v in case.vessels.items()},
+    )
+
+
+def read_markups(path) -> np.ndarray:
+    """Control points of a Slicer markups file (.mrk.json) or a text file of ``X Y Z`` rows.
+
+    Markups in RAS (Slicer's scene frame, ``"coordinateSystem": "RAS"``) are converted to
+    LPS; LPS markups (what Slicer writes to files by default) are taken as they are.
+
+    Returns
+    -------
+    (n, 3) float64 array in LPS millimetres.
+    """
+    import json
+
+    from .geometry import as_points, ras_to_lps
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    text = path.read_text(encoding="utf-8", errors="replace")
+    if path.name.lower().endswith(".json"):
+        try:
+            document = json.loads(text)
+            markup = document["markups"][0]
+            points = [p["position"] for p in markup["controlPoints"]]
+        except (json.JSONDecodeError, KeyError, IndexError, TypeError) as exc:
+            raise InputError(f"{path}: not a Slicer markups file ({type(exc).__name__}: {exc})") from None
+        system = str(markup.get("coordinateSystem", "LPS")).upper()
+        if system not in ("LPS", "RAS"):
+            raise InputError(f"{path}: unknown coordinateSystem {system!r}")
+        array = as_points(points, f"{path}: control points")
+        return ras_to_lps(array) if system == "RAS" else array
+    try:
+        array = np.loadtxt(path, delimiter=None if "," not in text else ",", ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"{path}: expected rows of X Y Z numbers ({exc})") from None
+    return as_points(array, f"{path}: points")
+
+
+def case_info(case: Case) -> dict:
+    """Volumes and sanity checks of a case's meshes (``liverplan info``)."""
+    from .geometry import edge_counts, enclosed_volume_mm3, region_volumes_mm3
+
+    rows, problems = [], []
+    structures = [("liver", case.liver)] + [(f"tumour {i + 1}", t) for i, t in enumerate(case.tumours)]
+    structures += [(name, mesh) for name, mesh in case.vessels.items()]
+    for structure, mesh in structures:
+        counts = edge_counts(mesh)
+        closed = counts["boundary"] == 0 and counts["non_manifold"] == 0
+        rows.append({
+            "structure": structure,
+            "volume_ml": enclosed_volume_mm3(mesh) / 1000.0,
+            "triangles": int(mesh.GetNumberOfPolys()),
+            "regions": int(len(region_volumes_mm3(mesh))),
+            "closed": bool(closed),
+            "boundary_edges": counts["boundary"],
+            "non_manifold_edges": counts["non_manifold"],
+        })
+        if not closed and (structure == "liver" or structure.startswith("tumour")):
+            problems.append(f"{structure} surface is not closed ({counts['boundary']} boundary edges): volumes are unreliable")
+    if not case.tumours:
+        problems.append("no tumour found: name the tumour file '*tumour*' or '*tumor*'")
+    return {"name": case.name, "structures": rows, "problems": problems, "sources": dict(case.sources)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import SimpleITK as sitk
+
 from liverplan import InputError, geometry, io, phantom
 
 from .test_phantom import OBLIQUE

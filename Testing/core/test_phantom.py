@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import SimpleITK as sitk
+
 from liverplan import InputError, geometry, phantom
 from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
 

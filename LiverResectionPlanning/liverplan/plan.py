@@ -1,0 +1,462 @@
+"""End-to-end planning: :func:`plan_resection` and the :class:`ResectionPlan` it returns.
+
+Stages (METHOD.md 1-6): contour -> EFA -> filling -> fit -> mesh -> volumetry -> margins
+-> vessel contacts. The plan keeps every parameter, the inputs' identity, the surface (the
+surgeon edits its control net: :meth:`ResectionPlan.with_control_point`, then
+:meth:`ResectionPlan.reevaluate` re-runs mesh, volumetry and margins without re-fitting),
+the results, warnings and per-stage timings. The JSON file format is in
+``docs/plan-format.md`` (:mod:`liverplan.planfile` reads and writes it).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import vtk
+
+from . import __version__
+from .case import Case
+from .errors import InputError
+
+__all__ = ["PlanParameters", "ResectionPlan", "plan_resection", "Progress"]
+
+log = logging.getLogger(__name__)
+
+#: progress(fraction in [0, 1], message)
+Progress = Callable[[float, str], None]
+
+SURFACE_TYPES = ("bezier", "bspline", "nurbs")
+METHODS = ("sphere", "curve")
+
+
+@dataclass(frozen=True)
+class PlanParameters:
+    """Every parameter of a plan (the defaults are the method paper's where it gives them).
+
+    Attributes
+    ----------
+    method : "sphere" or "curve"
+        Spherical contour from two reference points (METHOD.md 1a) or a closed curve drawn
+        on the liver (1b).
+    contour_mode : "cut" or "band"
+        Exact sphere-mesh intersection, or the paper's band of vertices (thickness_mm).
+    band_thickness_mm : float or None
+    view_up, view_direction : (3,) floats
+        Camera used to place the reference points when they are not given (LPS).
+    contour_points : int
+        Points of the smoothed, equidistant contour.
+    power : float
+        Fraction of the EFA power kept (METHOD.md 2).
+    grid : (int, int)
+        Size of the filled grid fitted by the surface.
+    conform_to_sphere : bool
+        Project the grid's interior onto the extraction sphere (sphere method only).
+    surface : "bezier", "bspline" or "nurbs"
+    degree : (int, int)
+    n_control : (int, int) or None
+        Control points per direction of B-spline / NURBS surfaces (default (6, 6)).
+    mesh_resolution : (int, int)
+        Samples of the surface mesh used for display, volumetry and margins.
+    spacing_mm : float or None
+        Voxel size when the liver is voxelised from its mesh (None: the case's labelmap,
+        else 1 mm).
+    margin_threshold_mm : float
+        Safety margin below which the surface is flagged (red in the margin map).
+    """
+
+    method: str = "sphere"
+    contour_mode: str = "cut"
+    band_thickness_mm: float | None = None
+    view_up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    view_direction: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    contour_points: int = 100
+    power: float = 0.9999
+    grid: tuple[int, int] = (50, 50)
+    conform_to_sphere: bool = True
+    surface: str = "bezier"
+    degree: tuple[int, int] = (3, 3)
+    n_control: tuple[int, int] | None = None
+    mesh_resolution: tuple[int, int] = (200, 200)
+    spacing_mm: float | None = None
+    margin_threshold_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InputError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.surface not in SURFACE_TYPES:
+            raise InputError(f"surface must be one of {SURFACE_TYPES}, got {self.surface!r}")
+        if self.contour_mode not in ("cut", "band"):
+            raise InputError(f"contour_mode must be 'cut' or 'band', got {self.contour_mode!r}")
+        if not 0.0 < float(self.power) <= 1.0:
+            raise InputError(f"power must be in (0, 1], got {self.power}")
+        if int(self.contour_points) < 8:
+            raise InputError(f"contour_points must be at least 8, got {self.contour_points}")
+        if self.margin_threshold_mm < 0:
+            raise InputError("margin_threshold_mm must not be negative")
+        if self.spacing_mm is not None and not float(self.spacing_mm) > 0:
+            raise InputError(f"spacing_mm must be positive, got {self.spacing_mm}")
+        for name in ("grid", "degree", "mesh_resolution") + (("n_control",) if self.n_control else ()):
+            value = tuple(int(v) for v in getattr(self, name))
+            if len(value) != 2 or min(value) < 1:
+                raise InputError(f"{name} must be two positive integers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+        for name in ("view_up", "view_direction"):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != 3 or not np.all(np.isfinite(value)) or np.linalg.norm(value) == 0:
+                raise InputError(f"{name} must be a non-zero 3D vector, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {key: (list(value) if isinstance(value, tuple) else value) for key, value in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PlanParameters:
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(data) - known
+        if unknown:
+            raise InputError(f"unknown plan parameters: {', '.join(sorted(unknown))}")
+        return cls(**{key: (tuple(value) if isinstance(value, list) else value) for key, value in data.items()})
+
+
+@dataclass(frozen=True, eq=False)
+class ResectionPlan:
+    """A resection plan: inputs, parameters, geometry and results.
+
+    Attributes
+    ----------
+    case_name : str
+    inputs : dict of str -> {"path": str, "sha256": str}
+        Identity of the input files (empty for phantoms built in memory).
+    parameters : PlanParameters
+    p_internal, p_external : (3,) ndarray or None
+        Reference points (sphere method), LPS mm.
+    curve_points : (k, 3) ndarray or None
+        Control points of the drawn curve (curve method).
+    contour_points : (m, 3) ndarray
+        The smoothed contour, equidistant in arc length, closed (first point not repeated).
+    efa : dict
+        ``harmonics``, ``power_fraction``, ``perimeter_mm`` of the contour's EFA.
+    surface : BezierSurface or BSplineSurface
+        Oriented so its normals point away from the tumour (resected) side.
+    surface_mesh : vtkPolyData or None
+        The evaluated surface with point array ``DistanceToTumour_mm``; None until evaluated.
+    volumes : dict or None
+        ``resected_ml``, ``remnant_ml``, ``total_ml``, ``remnant_percent``, ``tumour_ml``,
+        ``barrier_voxels``, ``spacing_mm``; None until evaluated.
+    volumetry : Volumetry or None
+        The full volumetry (with masks) of the last evaluation in this process; not saved.
+    margins : tuple of Margin
+    vessel_contacts : tuple of VesselContact
+    planning_warnings, evaluation_warnings : tuple of str
+        Warnings of the contour-to-surface stages, and of the last evaluation (volumetry,
+        margins); :attr:`warnings` joins them.
+    timings : dict of str -> float
+        Seconds per stage of the last computation.
+    version : str
+        liverplan version that made the plan.
+    """
+
+    case_name: str
+    parameters: PlanParameters
+    contour_points: np.ndarray
+    efa: dict
+    surface: Any
+    inputs: dict = field(default_factory=dict)
+    p_internal: np.ndarray | None = None
+    p_external: np.ndarray | None = None
+    curve_points: np.ndarray | None = None
+    surface_mesh: vtk.vtkPolyData | None = None
+    volumes: dict | None = None
+    volumetry: Any = None
+    margins: tuple = ()
+    vessel_contacts: tuple = ()
+    planning_warnings: tuple = ()
+    evaluation_warnings: tuple = ()
+    timings: dict = field(default_factory=dict)
+    version: str = __version__
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return tuple(self.planning_warnings) + tuple(self.evaluation_warnings)
+
+    @property
+    def evaluated(self) -> bool:
+        """True when the results belong to the current surface."""
+        return self.volumes is not None
+
+    def with_control_point(self, i: int, j: int, position) -> ResectionPlan:
+        """The surgeon's edit: a new plan whose surface has control point (i, j) moved.
+
+        The results are cleared (they belonged to the old surface): call
+        :meth:`reevaluate` to recompute them.
+        """
+        surface = self.surface.with_control_point(i, j, position)
+        return replace(
+            self, surface=surface, surface_mesh=None, volumes=None, volumetry=None, margins=(),
+            vessel_contacts=(), evaluation_warnings=(), timings={},
+        )
+
+    def reevaluate(self, case: Case, *, progress: Progress | None = None) -> ResectionPlan:
+        """Re-run mesh, volumetry, margins and vessel contacts on the current surface."""
+        timer = _StageTimer(progress)
+        results = _evaluate(self.surface, case, self.parameters, timer)
+        changed = _changed_inputs(self.inputs, case)
+        if changed:
+            results["evaluation_warnings"] += (f"{_CASE_CHANGED}: {', '.join(changed)}",)
+        return replace(self, **results, timings=timer.timings)
+
+    def summary(self) -> dict[str, Any]:
+        """The plan's numbers as plain JSON types (for tables, reports and ``--json``)."""
+        from .planfile import plan_summary
+
+        return plan_summary(self)
+
+    def to_json(self, path) -> None:
+        """Write the plan file (docs/plan-format.md), atomically."""
+        from .planfile import write_plan
+
+        write_plan(self, path)
+
+    def to_json_string(self) -> str:
+        from .planfile import plan_to_json_string
+
+        return plan_to_json_string(self)
+
+    @classmethod
+    def from_json(cls, path) -> ResectionPlan:
+        """Read and validate a plan file; :class:`InputError` says what is wrong."""
+        from .planfile import read_plan
+
+        return read_plan(path)
+
+    @classmethod
+    def from_json_string(cls, text: str, *, source: str = "plan") -> ResectionPlan:
+        from .planfile import plan_from_json_string
+
+        return plan_from_json_string(text, source=source)
+
+
+_CASE_CHANGED = "the case files differ from those the plan was made on"
+
+
+class _StageTimer:
+    """Times stages and reports progress; fractions are spread over the stages."""
+
+    def __init__(self, progress: Progress | None, *, first: float = 0.0, last: float = 1.0) -> None:
+        self.progress = progress
+        self.timings: dict[str, float] = {}
+        self.fraction = first
+        self.last = last
+
+    def run(self, name: str, weight: float, function: Callable, *args, **kwargs):
+        if self.progress is not None:
+            self.progress(self.fraction, name)
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        self.timings[name] = time.perf_counter() - start
+        self.fraction = min(self.last, self.fraction + weight)
+        log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
+        return result
+
+    def done(self) -> None:
+        if self.progress is not None:
+            self.progress(1.0, "done")
+
+
+def _changed_inputs(inputs: dict, case: Case) -> list[str]:
+    from .io import sha256_of
+
+    changed = []
+    for name, record in inputs.items():
+        path = case.sources.get(name)
+        if path is None:
+            continue
+        try:
+            if sha256_of(path) != record.get("sha256"):
+                changed.append(name)
+        except OSError:
+            changed.append(name)
+    return changed
+
+
+def _input_identity(case: Case) -> dict:
+    from pathlib import Path
+
+    from .io import sha256_of
+
+    return {name: {"path": Path(path).name, "sha256": sha256_of(path)} for name, path in case.sources.items()}
+
+
+def _tumour_point(case: Case) -> np.ndarray:
+    from .geometry import centre_of_mass
+
+    if not case.tumours:
+        raise InputError(f"case {case.name!r} has no tumour: a resection plan needs at least one tumour")
+    return np.mean([centre_of_mass(t) for t in case.tumours], axis=0)
+
+
+def _fit_surface(grid, parameters: PlanParameters):
+    from . import surface as surfaces
+
+    if parameters.surface == "bezier":
+        return surfaces.fit_bezier(grid, degree=parameters.degree)
+    n_control = parameters.n_control or (6, 6)
+    weights = np.ones(n_control) if parameters.surface == "nurbs" else None
+    return surfaces.fit_bspline(grid, n_control=n_control, degree=parameters.degree, weights=weights)
+
+
+def _evaluate(surface, case: Case, parameters: PlanParameters, timer: _StageTimer) -> dict[str, Any]:
+    """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
+    from . import margins as margin_stage
+    from . import volumetry as volumetry_stage
+
+    mesh = timer.run("mesh", 0.05, surface.mesh, resolution=parameters.mesh_resolution)
+    label = timer.run("labelmap", 0.1, case.labelmap, parameters.spacing_mm)
+    volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
+    margins = timer.run(
+        "margins", 0.1, margin_stage.safety_margins, mesh, case.tumours, liver=case.liver,
+        threshold_mm=parameters.margin_threshold_mm,
+    )
+    mesh = timer.run("margin map", 0.02, margin_stage.margin_map, mesh, case.tumours)
+    contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, mesh, case.vessels)
+    timer.done()
+    volumes = {
+        "resected_ml": float(volumetry.resected_ml),
+        "remnant_ml": float(volumetry.remnant_ml),
+        "total_ml": float(volumetry.total_ml),
+        "remnant_percent": float(volumetry.remnant_percent),
+        "tumour_ml": float(volumetry.tumour_ml),
+        "barrier_voxels": int(volumetry.barrier_voxels),
+        "spacing_mm": [float(s) for s in label.GetSpacing()],
+    }
+    return {
+        "surface_mesh": mesh,
+        "volumes": volumes,
+        "volumetry": volumetry,
+        "margins": tuple(margins),
+        "vessel_contacts": tuple(contacts),
+        "evaluation_warnings": tuple(volumetry.warnings),
+    }
+
+
+def plan_resection(
+    case: Case,
+    *,
+    method: str = "sphere",
+    p_internal=None,
+    p_external=None,
+    control_points=None,
+    view_up: Sequence[float] = (0.0, 0.0, 1.0),
+    view_direction: Sequence[float] = (0.0, 1.0, 0.0),
+    contour_mode: str = "cut",
+    band_thickness_mm: float | None = None,
+    contour_points: int = 100,
+    power: float = 0.9999,
+    grid: tuple[int, int] = (50, 50),
+    conform_to_sphere: bool = True,
+    surface: str = "bezier",
+    degree: tuple[int, int] = (3, 3),
+    n_control: tuple[int, int] | None = None,
+    mesh_resolution: tuple[int, int] = (200, 200),
+    spacing_mm: float | None = None,
+    margin_threshold_mm: float = 10.0,
+    progress: Progress | None = None,
+) -> ResectionPlan:
+    """Plan a parenchyma-sparing resection of a case (METHOD.md 1-6).
+
+    Parameters
+    ----------
+    case : Case
+        Liver, tumour(s), vessels in one world frame (LPS, mm).
+    method : "sphere" or "curve"
+        "sphere": the contour is where the sphere centred at ``p_external`` through
+        ``p_internal`` meets the liver; both points are placed automatically from the
+        camera (``view_up``, ``view_direction``; default an anterior view) when not given.
+        "curve": ``control_points`` (k, 3) of a closed curve on the liver.
+    progress : callable(fraction, message), optional
+        Called at the start of every stage.
+
+    The other parameters are those of :class:`PlanParameters`.
+
+    Returns
+    -------
+    ResectionPlan, evaluated (volumes, margins and vessel contacts filled in).
+
+    Raises
+    ------
+    InputError
+        Unusable inputs (no tumour, points outside finite range, a sphere that misses the
+        liver...).
+    InvalidPlanError
+        The surface does not separate the liver (ResectionLeakError).
+    """
+    from . import contour as contours
+    from . import efa as fourier
+    from .filling import Sphere, fill_contour
+
+    parameters = PlanParameters(
+        method=method, contour_mode=contour_mode, band_thickness_mm=band_thickness_mm,
+        view_up=tuple(view_up), view_direction=tuple(view_direction), contour_points=contour_points,
+        power=power, grid=tuple(grid), conform_to_sphere=conform_to_sphere, surface=surface,
+        degree=tuple(degree), n_control=tuple(n_control) if n_control else None,
+        mesh_resolution=tuple(mesh_resolution), spacing_mm=spacing_mm,
+        margin_threshold_mm=margin_threshold_mm,
+    )
+    tumour_point = _tumour_point(case)
+    timer = _StageTimer(progress, last=1.0)
+    warnings: list[str] = []
+    sphere = None
+    curve = None
+    if method == "sphere":
+        if (p_internal is None) != (p_external is None):
+            raise InputError("give both reference points (p_internal and p_external) or neither")
+        if p_internal is None:
+            p_internal, p_external = timer.run(
+                "reference points", 0.02, contours.initial_reference_points, case.liver, case.tumours,
+                view_up=parameters.view_up, view_direction=parameters.view_direction,
+            )
+        p_internal = np.asarray(p_internal, dtype=np.float64).reshape(3)
+        p_external = np.asarray(p_external, dtype=np.float64).reshape(3)
+        loop = timer.run(
+            "contour", 0.1, contours.spherical_contour, case.liver, p_internal, p_external,
+            mode=contour_mode, thickness_mm=band_thickness_mm,
+        )
+        if parameters.conform_to_sphere:
+            sphere = Sphere(tuple(loop.sphere_center), float(loop.sphere_radius_mm))
+    else:
+        if control_points is None:
+            raise InputError("method 'curve' needs control_points: the closed curve drawn on the liver")
+        curve = np.asarray(control_points, dtype=np.float64)
+        loop = timer.run("contour", 0.1, contours.closed_curve_on_surface, case.liver, curve)
+        p_internal = p_external = None
+    if getattr(loop, "other_loops", None):
+        warnings.append(f"the sphere also cuts the liver in {len(loop.other_loops)} other loop(s); the main one is used")
+    fourier_fit = timer.run("efa", 0.05, fourier.fit, loop.points, power=power)
+    smooth = fourier_fit.resample(parameters.contour_points)
+    filled = timer.run("filling", 0.05, fill_contour, smooth, shape=parameters.grid, conform=sphere)
+    fitted = timer.run("fit", 0.05, _fit_surface, filled, parameters)
+    fitted = fitted.orient_towards(tumour_point)
+    results = _evaluate(fitted, case, parameters, timer)
+    return ResectionPlan(
+        case_name=case.name,
+        parameters=parameters,
+        contour_points=smooth,
+        efa={
+            "harmonics": int(fourier_fit.harmonics if np.isscalar(fourier_fit.harmonics) else len(fourier_fit.harmonics)),
+            "power_fraction": float(fourier_fit.power_fraction),
+            "perimeter_mm": float(fourier_fit.perimeter_mm),
+        },
+        surface=fitted,
+        inputs=_input_identity(case),
+        p_internal=p_internal,
+        p_external=p_external,
+        curve_points=curve,
+        planning_warnings=tuple(warnings),
+        **results,
+        timings=timer.timings,
+    )
