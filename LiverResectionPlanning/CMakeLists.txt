@@ -7,6 +7,7 @@ set(MODULE_NAME LiverResectionPlanning)
 set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
+  ${MODULE_NAME}Lib/adapters.py
   liverplan/__init__.py
   liverplan/case.py
   liverplan/errors.py
