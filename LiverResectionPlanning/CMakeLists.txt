@@ -14,6 +14,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/geometry.py
   liverplan/io.py
   liverplan/phantom.py
+  liverplan/segments.py
   liverplan/stattests.py
   liverplan/study.py
   )

@@ -18,7 +18,14 @@ from .case import FIRST_TUMOUR_VALUE, LIVER_VALUE, Case
 from .errors import InputError
 from .geometry import as_points, clean_triangulate, points_of, polydata_from_arrays, triangles_of
 
-__all__ = ["ellipsoid_case", "liver_like_case", "sphere_mesh", "cylinder_mesh", "DEFAULT_TUMOURS"]
+__all__ = [
+    "ellipsoid_case",
+    "liver_like_case",
+    "territory_case",
+    "sphere_mesh",
+    "cylinder_mesh",
+    "DEFAULT_TUMOURS",
+]
 
 DEFAULT_TUMOURS = (((30.0, -15.0, 10.0), 15.0),)
 
@@ -275,6 +282,136 @@ def liver_like_case(
         liver=liver,
         tumours=tumour_meshes,
         vessels={},
+        liver_label=_labelmap(grid, inside, tumour_list),
+        truth=truth,
+    )
+
+
+def _quadrant_volume_mm3(semi_axes: np.ndarray, x0: float, z0: float, nodes: int = 256) -> float:
+    """Volume of {x < x0, z < z0} inside the origin-centred ellipsoid of ``semi_axes``.
+
+    Slices at fixed x are ellipses of semi-axes (b r, c r), r = sqrt(1 - x^2 / a^2); the part
+    z < z0 of a slice has area b c r^2 (asin s + s sqrt(1 - s^2) + pi / 2), s = z0 / (c r)
+    clipped to [-1, 1]. The area is integrated over x by Gauss-Legendre quadrature on
+    pieces split where the clipping starts (|z0| = c r), so each piece is smooth.
+    """
+    a, b, c = semi_axes
+    high = min(x0, a)
+    if high <= -a:
+        return 0.0
+    breaks = [-a, high]
+    if abs(z0) < c:
+        kink = a * np.sqrt(1.0 - (z0 / c) ** 2)
+        breaks += [x for x in (-kink, kink) if -a < x < high]
+    breaks = np.sort(breaks)
+    t, w = np.polynomial.legendre.leggauss(nodes)
+    total = 0.0
+    for low, up in zip(breaks[:-1], breaks[1:], strict=True):
+        x = 0.5 * (up - low) * t + 0.5 * (up + low)
+        r2 = np.clip(1.0 - (x / a) ** 2, 0.0, None)
+        s = np.clip(z0 / (c * np.sqrt(np.maximum(r2, 1e-300))), -1.0, 1.0)
+        area = b * c * r2 * (np.arcsin(s) + s * np.sqrt(1.0 - s**2) + np.pi / 2)
+        total += 0.5 * (up - low) * float(np.sum(w * area))
+    return total
+
+
+def territory_case(
+    semi_axes_mm: Sequence[float] = (90.0, 70.0, 60.0),
+    tumours=(((40.0, 0.0, 30.0), 12.0),),
+    *,
+    split_mm: Sequence[float] = (0.0, 0.0),
+    center_mm: Sequence[float] = (0.0, 0.0, 0.0),
+    spacing_mm=(1.5, 1.5, 1.5),
+    branch_offset_mm: float = 20.0,
+    branch_step_mm: float = 2.0,
+    name: str = "territory-phantom",
+) -> Case:
+    """An ellipsoid liver split into four vascular territories by the planes x = x0, z = z0.
+
+    Each territory has one straight portal branch parallel to the y axis, at
+    (x0 +- d, z0 +- d) in the xz plane (d = ``branch_offset_mm``), all four sampled at the
+    same y values. Distances to the four sample sets then differ only by their xz part, so
+    the nearest-branch classification of any point is exactly the quadrant of (x - x0,
+    z - z0): the territories are the four sectors cut by the two planes.
+
+    Parameters
+    ----------
+    semi_axes_mm, tumours, center_mm, spacing_mm :
+        As :func:`ellipsoid_case` (axis-aligned grid). The grid is placed so that the two
+        planes pass halfway between voxel centres: no voxel is on a territory boundary.
+    split_mm : (x0, z0)
+        Position of the planes relative to the centre (0, 0: four quarter ellipsoids).
+    branch_offset_mm, branch_step_mm :
+        Distance of each branch from both planes, and the spacing of its points.
+
+    Returns
+    -------
+    Case whose ``truth`` adds ``territory_names`` (right/left = x < x0 / x > x0 in LPS,
+    inferior/superior = z < z0 / z > z0), ``territory_ml`` (name -> exact volume: a
+    quarter ellipsoid when the planes pass through the centre, else Gauss-Legendre
+    quadrature), ``branches_mm`` (name -> (n, 3) points), ``split_mm`` (world x0, z0) and
+    ``tumour_territories`` (names of the sectors each tumour sphere reaches). Its vessels
+    are one cylinder per branch, ``"portal <name>"``.
+    """
+    semi_axes = np.asarray(semi_axes_mm, dtype=np.float64)
+    center = np.asarray(center_mm, dtype=np.float64)
+    if semi_axes.shape != (3,) or np.any(semi_axes <= 0):
+        raise InputError(f"semi_axes_mm must be three positive numbers, got {semi_axes_mm}")
+    x0, z0 = (float(v) for v in split_mm)
+    if not (abs(x0) < semi_axes[0] and abs(z0) < semi_axes[2]):
+        raise InputError("split_mm must place both planes inside the liver (|x0| < a, |z0| < c)")
+    if branch_offset_mm <= 0 or branch_step_mm <= 0:
+        raise InputError("branch_offset_mm and branch_step_mm must be positive")
+    tumour_list = _tumour_list(tumours)
+    spacing = np.broadcast_to(np.asarray(spacing_mm, dtype=np.float64), (3,)).copy()
+    if np.any(spacing <= 0):
+        raise InputError(f"spacing_mm must be positive, got {tuple(spacing)}")
+    # Grid origin half a voxel off the planes (the y axis has no plane: use the centre).
+    planes = center + np.array([x0, 0.0, z0])
+    low = center - semi_axes - 3.0
+    origin = planes - (np.ceil((planes - low) / spacing) + 0.5) * spacing
+    grid = _grid(center - semi_axes, center + semi_axes, spacing, origin, None, 3.0)
+
+    def inside(points):
+        return np.sum(((points - center) / semi_axes) ** 2, axis=-1) <= 1.0
+
+    names = ("right-inferior", "right-superior", "left-inferior", "left-superior")
+    signs = ((-1, -1), (-1, 1), (1, -1), (1, 1))
+    y = np.arange(-0.6 * semi_axes[1], 0.6 * semi_axes[1] + 1e-9, branch_step_mm) + center[1]
+    branches = {}
+    for key, (sx, sz) in zip(names, signs, strict=True):
+        xz = planes[[0, 2]] + branch_offset_mm * np.array([sx, sz])
+        branches[key] = np.column_stack([np.full(len(y), xz[0]), y, np.full(len(y), xz[1])])
+    whole = 4.0 / 3.0 * np.pi * float(np.prod(semi_axes))
+    low_low = _quadrant_volume_mm3(semi_axes, x0, z0)
+    low_x = _quadrant_volume_mm3(semi_axes, x0, np.inf)
+    low_z = _quadrant_volume_mm3(semi_axes, np.inf, z0)
+    volumes = (low_low, low_x - low_low, low_z - low_low, whole - low_x - low_z + low_low)
+    reached = []
+    for centre, radius in tumour_list:
+        offset = (centre - planes)[[0, 2]]
+        # Distance from the sphere's centre to each quadrant of the xz plane.
+        gaps = [np.hypot(*np.maximum(0.0, -np.array(sign) * offset)) for sign in signs]
+        reached.append([n for n, gap in zip(names, gaps, strict=True) if gap < radius])
+    truth = {
+        "liver_ml": whole / 1000.0,
+        "tumour_ml": [float(4.0 / 3.0 * np.pi * r**3 / 1000.0) for _, r in tumour_list],
+        "tumour_centres_mm": [c.copy() for c, _ in tumour_list],
+        "tumour_radii_mm": [r for _, r in tumour_list],
+        "semi_axes_mm": semi_axes.copy(),
+        "center_mm": center.copy(),
+        "territory_names": names,
+        "territory_ml": {n: float(v) / 1000.0 for n, v in zip(names, volumes, strict=True)},
+        "branches_mm": branches,
+        "split_mm": (float(planes[0]), float(planes[2])),
+        "tumour_territories": reached,
+    }
+    vessels = {f"portal {n}": cylinder_mesh(line[0], line[-1], 2.0) for n, line in branches.items()}
+    return Case(
+        name=name,
+        liver=sphere_mesh(center, 1.0, resolution=256, semi_axes=semi_axes),
+        tumours=[sphere_mesh(c, r, resolution=64) for c, r in tumour_list],
+        vessels=vessels,
         liver_label=_labelmap(grid, inside, tumour_list),
         truth=truth,
     )

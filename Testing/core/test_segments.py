@@ -1,0 +1,129 @@
+"""Vascular territories and anatomical plans on the territory phantom (exact sector volumes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import SimpleITK as sitk
+
+from liverplan import InputError, geometry, phantom, segments
+from liverplan.case import LIVER_VALUE
+
+
+@pytest.fixture(scope="module")
+def centred():
+    """Four quarter ellipsoids, one tumour in the left-superior sector."""
+    return phantom.territory_case()
+
+
+@pytest.fixture(scope="module")
+def centred_territories(centred):
+    return segments.vascular_territories(centred.liver_label, centred.truth["branches_mm"])
+
+
+def voxel_centres(image, mask):
+    zyx = np.argwhere(mask)
+    return geometry.index_to_physical(image, zyx[:, ::-1].astype(float))
+
+
+# ----------------------------------------------------------------------------- phantom truth
+
+
+def test_phantom_truth_quarters_and_caps():
+    a, b, c = 90.0, 70.0, 60.0
+    whole = 4 / 3 * np.pi * a * b * c / 1000
+    centred = phantom.territory_case((a, b, c), tumours=())
+    for volume in centred.truth["territory_ml"].values():
+        assert volume == pytest.approx(whole / 4, rel=1e-12)
+    # Off-centre planes: the two sectors on one side of x = x0 make a cap of height a + x0,
+    # pi b c h^2 (3a - h) / (3 a^2).
+    x0, z0 = 25.0, -15.0
+    shifted = phantom.territory_case((a, b, c), tumours=(), split_mm=(x0, z0))
+    truth = shifted.truth["territory_ml"]
+    h = a + x0
+    cap = np.pi * b * c * h**2 * (3 * a - h) / (3 * a**2) / 1000
+    assert truth["right-inferior"] + truth["right-superior"] == pytest.approx(cap, rel=1e-9)
+    assert sum(truth.values()) == pytest.approx(whole, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- territories
+
+
+@pytest.mark.parametrize("split", [(0.0, 0.0), (25.0, -15.0)])
+def test_territory_volumes_within_one_percent_of_truth(split):
+    case = phantom.territory_case(split_mm=split, tumours=())
+    territories = segments.vascular_territories(case.liver_label, case.truth["branches_mm"])
+    assert territories.names == case.truth["territory_names"]
+    for name, truth in case.truth["territory_ml"].items():
+        assert territories.volumes_ml[name] == pytest.approx(truth, rel=0.01)
+    # Every voxel lies in the quadrant of (x - x0, z - z0) its territory is named after.
+    x0, z0 = case.truth["split_mm"]
+    array = sitk.GetArrayViewFromImage(territories.labelmap)
+    for name, value in zip(territories.names, territories.values, strict=True):
+        points = voxel_centres(territories.labelmap, array == value)
+        assert np.all((points[:, 0] > x0) == name.startswith("left"))
+        assert np.all((points[:, 2] > z0) == name.endswith("superior"))
+
+
+def test_territories_partition_the_parenchyma_tumours_included(centred, centred_territories):
+    liver = sitk.GetArrayViewFromImage(centred.liver_label)
+    territory = sitk.GetArrayViewFromImage(centred_territories.labelmap)
+    assert np.array_equal(territory > 0, liver >= LIVER_VALUE)
+    voxel_ml = np.prod(centred.liver_label.GetSpacing()) / 1000
+    assert centred_territories.total_ml == pytest.approx(np.sum(liver >= LIVER_VALUE) * voxel_ml, rel=1e-12)
+
+
+def test_nearest_branch_equals_brute_force_on_an_oblique_anisotropic_grid():
+    rotation = np.linalg.qr(np.random.default_rng(4).normal(size=(3, 3)))[0]
+    case = phantom.ellipsoid_case((40, 30, 25), tumours=(), spacing_mm=(1.5, 2.0, 2.5), direction=rotation.ravel(),
+                                  vessels=False)  # fmt: skip
+    rng = np.random.default_rng(9)
+    branches = {f"b{k}": rng.normal(0, 20, size=(rng.integers(3, 30), 3)) for k in range(6)}
+    territories = segments.vascular_territories(case.liver_label, branches)
+    array = sitk.GetArrayViewFromImage(territories.labelmap)
+    points = voxel_centres(territories.labelmap, array > 0)
+    labels = array[array > 0]
+    stacked = np.concatenate(list(branches.values()))
+    owner = np.repeat(np.arange(1, 7), [len(p) for p in branches.values()])
+    distance = np.linalg.norm(points[:, None, :] - stacked[None, :, :], axis=-1)
+    assert np.array_equal(labels, owner[np.argmin(distance, axis=1)])
+
+
+def test_labelled_vessel_image_gives_the_same_territories(centred, centred_territories):
+    # Branches rasterised into an image: voxels at the branch points carry numbers 1..4.
+    vessels = sitk.Image(centred.liver_label.GetSize(), sitk.sitkUInt8)
+    vessels.CopyInformation(centred.liver_label)
+    array = np.zeros(sitk.GetArrayViewFromImage(vessels).shape, np.uint8)
+    for value, name in enumerate(centred.truth["territory_names"], start=1):
+        index = np.round(geometry.physical_to_index(vessels, centred.truth["branches_mm"][name])).astype(int)
+        array[index[:, 2], index[:, 1], index[:, 0]] = value
+    image = sitk.GetImageFromArray(array)
+    image.CopyInformation(vessels)
+    from_image = segments.vascular_territories(centred.liver_label, image)
+    assert from_image.names == ("1", "2", "3", "4") and from_image.values == (1, 2, 3, 4)
+    # The voxel centres nearest to each line still lie on symmetric lines: same sectors.
+    assert np.array_equal(sitk.GetArrayViewFromImage(from_image.labelmap),
+                          sitk.GetArrayViewFromImage(centred_territories.labelmap))  # fmt: skip
+
+
+def test_numbered_branches_keep_their_numbers(centred):
+    names = centred.truth["territory_names"]
+    numbered = {
+        segment: centred.truth["branches_mm"][name] for segment, name in zip((2, 3, 7, 8), names, strict=True)
+    }
+    territories = segments.vascular_territories(centred.liver_label, numbered)
+    assert territories.values == (2, 3, 7, 8) and territories.names == ("2", "3", "7", "8")
+    assert set(np.unique(sitk.GetArrayViewFromImage(territories.labelmap))) == {0, 2, 3, 7, 8}
+    assert territories.value_of(7) == 7 and territories.mask(8).sum() > 0
+
+
+def test_bad_branches_are_refused(centred):
+    with pytest.raises(InputError, match="mapping"):
+        segments.vascular_territories(centred.liver_label, {})
+    with pytest.raises(InputError, match="branch b"):
+        segments.vascular_territories(centred.liver_label, {"a": [[0, 0, 0]], "b": [[0, 0]]})
+    empty = sitk.Image(centred.liver_label.GetSize(), sitk.sitkUInt8)
+    with pytest.raises(InputError, match="no parenchyma"):
+        segments.vascular_territories(empty, {"a": [[0, 0, 0]]})
+    with pytest.raises(InputError, match="no labelled voxel"):
+        segments.vascular_territories(centred.liver_label, empty)
