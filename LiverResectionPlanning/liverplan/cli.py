@@ -310,14 +310,30 @@ def _run_reevaluate(args) -> int:
 
 
 def _run_study(args) -> int:
-    from .study import run_study
+    from dataclasses import asdict
 
-    summary = run_study(args.table, args.out, alpha=args.alpha, force=args.force)
+    from .outputs import prepare_output_folder
+    from .study import (
+        box_plots,
+        compare,
+        read_table,
+        results_table_markdown,
+        write_results_csv,
+        write_results_markdown,
+    )
+
+    rows = read_table(args.table)
+    comparisons = compare(rows, alpha=args.alpha)
+    folder = prepare_output_folder(args.out, force=args.force)
+    written = [write_results_markdown(comparisons, folder / "results.md"), write_results_csv(comparisons, folder / "results.csv")]
+    written += box_plots(rows, folder, comparisons=comparisons)
     if args.json:
-        print(json.dumps(summary, indent=1))
+        from .planfile import json_types
+
+        print(json.dumps({"comparisons": [json_types(asdict(c)) for c in comparisons], "outputs": [str(p) for p in written]}, indent=1))
     else:
-        print(summary["table_markdown"])
-        print(f"written to {args.out}")
+        print(results_table_markdown(comparisons))
+        print(f"written to {folder}")
     return EXIT_OK
 
 

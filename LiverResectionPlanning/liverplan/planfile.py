@@ -27,22 +27,23 @@ __all__ = [
     "write_plan",
     "read_plan",
     "plan_summary",
+    "json_types",
 ]
 
 FORMAT = "liverplan-resection-plan"
 SCHEMA_VERSION = 1
 
 
-def _plain(value: Any) -> Any:
+def json_types(value: Any) -> Any:
     """Convert numpy values and dataclasses to JSON types; drop images and meshes."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {
-            f.name: _plain(getattr(value, f.name))
+            f.name: json_types(getattr(value, f.name))
             for f in dataclasses.fields(value)
             if _is_serialisable(getattr(value, f.name))
         }
     if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
+        return json_types(value.tolist())
     if isinstance(value, (np.floating, float)):
         number = float(value)
         return number if math.isfinite(number) else None
@@ -51,9 +52,9 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (np.bool_,)):
         return bool(value)
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): json_types(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [json_types(v) for v in value]
     return value
 
 
@@ -69,11 +70,11 @@ def plan_summary(plan) -> dict[str, Any]:
         "method": plan.parameters.method,
         "surface": plan.parameters.surface,
         "evaluated": plan.evaluated,
-        "volumes": _plain(plan.volumes) if plan.volumes is not None else None,
-        "margins": [_plain(m) for m in plan.margins],
-        "vessel_contacts": [_plain(c) for c in plan.vessel_contacts],
+        "volumes": json_types(plan.volumes) if plan.volumes is not None else None,
+        "margins": [json_types(m) for m in plan.margins],
+        "vessel_contacts": [json_types(c) for c in plan.vessel_contacts],
         "warnings": list(plan.warnings),
-        "timings_s": _plain(plan.timings),
+        "timings_s": json_types(plan.timings),
     }
 
 
@@ -82,13 +83,13 @@ def plan_to_dict(plan) -> dict[str, Any]:
 
     reference = None
     if plan.p_internal is not None:
-        reference = {"p_internal": _plain(plan.p_internal), "p_external": _plain(plan.p_external)}
+        reference = {"p_internal": json_types(plan.p_internal), "p_external": json_types(plan.p_external)}
     results = None
     if plan.evaluated:
         results = {
-            "volumes": _plain(plan.volumes),
-            "margins": [_plain(m) for m in plan.margins],
-            "vessel_contacts": [_plain(c) for c in plan.vessel_contacts],
+            "volumes": json_types(plan.volumes),
+            "margins": [json_types(m) for m in plan.margins],
+            "vessel_contacts": [json_types(c) for c in plan.vessel_contacts],
         }
     return {
         "format": FORMAT,
@@ -96,16 +97,16 @@ def plan_to_dict(plan) -> dict[str, Any]:
         "liverplan_version": plan.version,
         "frame": "LPS",
         "units": {"length": "mm", "volume": "ml"},
-        "case": {"name": plan.case_name, "inputs": _plain(plan.inputs)},
+        "case": {"name": plan.case_name, "inputs": json_types(plan.inputs)},
         "parameters": plan.parameters.to_dict(),
         "reference_points": reference,
-        "curve_points": _plain(plan.curve_points) if plan.curve_points is not None else None,
-        "contour": {"points": _plain(plan.contour_points), "efa": _plain(plan.efa)},
-        "surface": _plain(plan.surface.to_dict()),
+        "curve_points": json_types(plan.curve_points) if plan.curve_points is not None else None,
+        "contour": {"points": json_types(plan.contour_points), "efa": json_types(plan.efa)},
+        "surface": json_types(plan.surface.to_dict()),
         "results": results,
         "planning_warnings": list(plan.planning_warnings),
         "evaluation_warnings": list(plan.evaluation_warnings),
-        "timings_s": _plain(plan.timings),
+        "timings_s": json_types(plan.timings),
     }
 
 

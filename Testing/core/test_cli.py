@@ -161,3 +161,19 @@ def test_a_surface_that_does_not_separate_the_liver_exits_4(small_case_dir, tmp_
     assert code == EXIT_INVALID_PLAN
     assert "does not" in capsys.readouterr().err
     assert not (tmp_path / "r" / "plan.json").exists()
+
+
+def test_study_command_writes_tables_and_plots(tmp_path, capsys):
+    rng = __import__("numpy").random.default_rng(3)
+    lines = ["case,method,tumour,resected_ml,remnant_ml,total_ml,remnant_percent,margin_mm"]
+    for index in range(12):
+        total = 1500 + 100 * rng.random()
+        for method, resected in (("PSR", 120 + 30 * rng.random()), ("AR", 400 + 80 * rng.random())):
+            lines.append(f"c{index},{method},,{resected},{total - resected},{total},{100 * (total - resected) / total},")
+            lines.append(f"c{index},{method},1,,,,,{(4 if method == 'PSR' else 12) + 3 * rng.random()}")
+    (tmp_path / "m.csv").write_text("\n".join(lines) + "\n")
+    assert main(["study", str(tmp_path / "m.csv"), "--out", str(tmp_path / "s"), "--json"]) == EXIT_OK
+    result = json.loads(capsys.readouterr().out)
+    assert {c["metric"] for c in result["comparisons"]} == {"resected_ml", "remnant_ml", "remnant_percent", "margin_mm"}
+    assert (tmp_path / "s" / "results.md").is_file() and (tmp_path / "s" / "results.csv").is_file()
+    assert len(list((tmp_path / "s").glob("*.png"))) == 4
