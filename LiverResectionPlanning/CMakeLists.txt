@@ -9,14 +9,17 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/adapters.py
   liverplan/__init__.py
+  liverplan/bspline.py
   liverplan/case.py
   liverplan/errors.py
+  liverplan/filling.py
   liverplan/geometry.py
   liverplan/io.py
   liverplan/phantom.py
   liverplan/segments.py
   liverplan/stattests.py
   liverplan/study.py
+  liverplan/surface.py
   )
 
 set(MODULE_PYTHON_RESOURCES

@@ -1,0 +1,314 @@
+"""Contour filling: a grid of points spanning a closed resection contour (METHOD.md section 3).
+
+The closed contour (typically the EFA-smoothed, equidistant resampling of the spherical
+cut) is split into four consecutive arcs, each interpolated by a cubic B-spline
+(chord-length parameters, de Boor's knot averaging), and the interior is filled by
+Coons' bilinearly blended transfinite interpolation of those four boundary curves.
+The grid feeds the tensor-product fit of :mod:`liverplan.surface`::
+
+    grid = fill_contour(contour, shape=(50, 50))
+    surface = liverplan.surface.fit_bezier(grid)     # uses grid.u, grid.v
+
+Orientation: the grid boundary runs through the contour in its own order (u along the
+first arc, v along the second), so the grid normal ``dG/du x dG/dv`` follows the
+contour's direction by the right-hand rule. :meth:`liverplan.surface.BezierSurface.orient_towards`
+fixes the side later.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import BSpline, make_interp_spline
+
+from .bspline import averaging_knots, chord_length_params, int_pair
+from .errors import InputError
+from .geometry import as_points
+
+__all__ = ["FilledGrid", "Sphere", "bspline_curve", "fill_contour", "MIN_CONTOUR_POINTS"]
+
+#: Fewest distinct contour points accepted by :func:`fill_contour` (two per boundary arc
+#: plus the shared corners, and fewer cannot describe a closed 3D curve usefully).
+MIN_CONTOUR_POINTS = 8
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere to conform the filled grid to (the spherical cut of METHOD.md 1a).
+
+    Attributes
+    ----------
+    center : tuple of 3 float
+        Centre in millimetres (world frame), e.g. the external reference point P_E.
+    radius : float
+        Radius in millimetres, e.g. ``d_ref = |P_I - P_E|``.
+    """
+
+    center: tuple[float, float, float]
+    radius: float
+
+    def __post_init__(self):
+        center = as_points(self.center, "Sphere center")
+        if center.shape != (1, 3):
+            raise InputError("Sphere center: expected one 3D point")
+        radius = float(self.radius)
+        if not np.isfinite(radius) or radius <= 0:
+            raise InputError(f"Sphere radius must be a positive number of millimetres, got {self.radius!r}")
+        object.__setattr__(self, "center", tuple(float(x) for x in center[0]))
+        object.__setattr__(self, "radius", radius)
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Radial projection ``c + r (p - c) / |p - c|`` of (..., 3) points onto the sphere."""
+        center = np.asarray(self.center)
+        offsets = points - center
+        distance = np.linalg.norm(offsets, axis=-1, keepdims=True)
+        if np.any(distance < 1e-9 * self.radius):
+            raise InputError(
+                "a grid point lies at the sphere centre, so it cannot be projected onto the sphere: "
+                "the contour does not bound a cap of this sphere (check conform=Sphere(...))"
+            )
+        return center + offsets * (self.radius / distance)
+
+
+@dataclass(frozen=True, eq=False)
+class FilledGrid:
+    """Grid of points spanning a contour, with the parameters used to build it.
+
+    ``numpy.asarray(grid)`` gives ``points``; :func:`liverplan.surface.fit_bezier` and
+    :func:`liverplan.surface.fit_bspline` read ``u`` and ``v`` as the fitting parameters.
+
+    Attributes
+    ----------
+    points : (n1, n2, 3) float64 ndarray, read-only
+        Grid points in millimetres; ``points[i, j]`` is the point at ``(u[i], v[j])``.
+        The four boundary rows/columns lie on the contour.
+    u : (n1,) float64 ndarray, read-only
+        Increasing parameters in [0, 1] along the first axis.
+    v : (n2,) float64 ndarray, read-only
+        Increasing parameters in [0, 1] along the second axis.
+    corner_indices : tuple of 4 int
+        Indices into the contour of the grid corners ``(0, 0), (1, 0), (1, 1), (0, 1)``.
+    """
+
+    points: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    corner_indices: tuple[int, int, int, int] = (0, 0, 0, 0)
+
+    def __post_init__(self):
+        for name in ("points", "u", "v"):
+            array = np.array(getattr(self, name), dtype=np.float64)
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+        if self.points.shape != (len(self.u), len(self.v), 3):
+            raise InputError(
+                f"FilledGrid: points of shape {self.points.shape} do not match "
+                f"{len(self.u)} u and {len(self.v)} v parameters"
+            )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(n1, n2)``."""
+        return self.points.shape[:2]
+
+    def boundary(self) -> np.ndarray:
+        """The grid boundary as a closed ``(2 (n1 + n2) - 4, 3)`` polyline in contour order."""
+        p = self.points
+        return np.concatenate([p[:-1, 0], p[-1, :-1], p[:0:-1, -1], p[0, :0:-1]])
+
+    def __array__(self, dtype=None, copy=None):
+        return self.points if dtype is None else self.points.astype(dtype)
+
+
+def bspline_curve(points, *, degree: int = 3, closed: bool = False) -> BSpline:
+    """Interpolating B-spline through points (NURBS Book section 9.2.1).
+
+    Open curves use chord-length parameters (eq. 9.5), a clamped knot vector from de
+    Boor's averaging (eq. 9.8) and the banded collocation system solved by scipy.
+    Closed curves are periodic splines through the points and back to the first, with
+    chord-length parameters over the closed polygon and knots at those parameters
+    (averaging needs clamped ends; for a periodic cubic, knots at the data parameters
+    are the usual choice and also satisfy the Schoenberg-Whitney condition).
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of float
+        Points to interpolate, in millimetres, in curve order. For ``closed=True`` do not
+        repeat the first point at the end.
+    degree : int
+        Spline degree (default 3, cubic).
+    closed : bool
+        Periodic curve through the closing segment.
+
+    Returns
+    -------
+    scipy.interpolate.BSpline
+        ``curve(t)`` gives (len(t), 3) points for parameters t in [0, 1];
+        ``curve(params) == points`` at the chord-length parameters of the points. A closed
+        curve extrapolates periodically (``curve(t + 1) == curve(t)``).
+
+    Raises
+    ------
+    InputError
+        Non-finite points, fewer than ``degree + 1`` points, repeated consecutive points.
+    """
+    degree = int(degree)
+    if degree < 1:
+        raise InputError(f"bspline_curve: degree must be at least 1, got {degree}")
+    points = as_points(points, "curve points", min_count=degree + 1)
+    params = chord_length_params(points, closed=closed)
+    if closed:
+        if len(points) < degree + 2:
+            raise InputError(f"bspline_curve: a closed curve of degree {degree} needs {degree + 2} points")
+        closed_points = np.concatenate([points, points[:1]])
+        return make_interp_spline(params, closed_points, k=degree, bc_type="periodic")
+    knots = averaging_knots(params, degree)
+    return make_interp_spline(params, points, k=degree, t=knots)
+
+
+def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = None) -> FilledGrid:
+    """Grid spanning a closed contour: four B-spline boundary arcs and Coons filling.
+
+    1. Split the contour into four consecutive arcs at vertices chosen so that the arcs
+       have (as nearly as the vertices allow) equal arc length; among all such quadruples
+       (one per starting vertex) take the one whose corner quadrilateral maximises
+       ``area * min_k sin(angle_k)`` (area ``|d1 x d2| / 2`` from its diagonals, angle_k its
+       corner angles), the first in contour order on ties. This gives near-rectangular
+       patches on elongated contours and barely depends on where the contour starts.
+    2. Interpolate each arc by a cubic B-spline (:func:`bspline_curve`; a lower degree
+       when an arc has fewer than four points) and sample it at uniform parameters.
+    3. Coons patch (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22)::
+
+           G(u, v) = (1 - v) c0(u) + v c1(u) + (1 - u) d0(v) + u d1(v)
+                     - [(1-u)(1-v) P00 + u (1-v) P10 + (1-u) v P01 + u v P11]
+
+       with c0 / c1 the arcs at v = 0 / 1 and d0 / d1 those at u = 0 / 1. Every grid point
+       is an affine combination of contour points, so a planar contour gives a planar grid.
+    4. ``conform``: project every grid point radially onto the sphere. On a contour that
+       lies on the sphere (the spherical cut) the boundary stays on the contour.
+
+    Parameters
+    ----------
+    contour_points : (m, 3) array_like of float
+        Closed contour in millimetres, in order, first point not repeated (a repeated
+        closing point is dropped), m >= 8 distinct points; typically the equidistant EFA
+        resampling.
+    shape : (int, int)
+        Grid size ``(n1, n2)``, each at least 2.
+    conform : Sphere, optional
+        Sphere onto which the grid is projected.
+
+    Returns
+    -------
+    FilledGrid
+        ``points`` (n1, n2, 3), uniform parameters ``u`` (n1,), ``v`` (n2,) in [0, 1]
+        (the boundary curves are sampled at those chord-length parameters), and the
+        contour indices of the corners.
+
+    Raises
+    ------
+    InputError
+        NaNs, fewer than 8 distinct points, a degenerate (collinear) contour, a bad shape,
+        or a sphere the grid cannot be projected onto.
+    """
+    points = _validate_contour(contour_points)
+    n1, n2 = int_pair(shape, "shape", minimum=2)
+    corners = _split_corners(points)
+    arcs = [_arc(points, corners[k], corners[(k + 1) % 4]) for k in range(4)]
+    u = np.linspace(0.0, 1.0, n1)
+    v = np.linspace(0.0, 1.0, n2)
+    c0 = _boundary(arcs[0], u)  # corner 0 -> 1, v = 0
+    d1 = _boundary(arcs[1], v)  # corner 1 -> 2, u = 1
+    c1 = _boundary(arcs[2][::-1], u)  # corner 3 -> 2, v = 1
+    d0 = _boundary(arcs[3][::-1], v)  # corner 0 -> 3, u = 0
+    p00, p10, p11, p01 = points[corners]
+    uu = u[:, None, None]
+    vv = v[None, :, None]
+    grid = (
+        (1.0 - vv) * c0[:, None]
+        + vv * c1[:, None]
+        + (1.0 - uu) * d0[None, :]
+        + uu * d1[None, :]
+        - ((1.0 - uu) * (1.0 - vv) * p00 + uu * (1.0 - vv) * p10 + (1.0 - uu) * vv * p01 + uu * vv * p11)
+    )
+    # Exact boundary: the blend reproduces it up to rounding; set it so it is bit-exact.
+    grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
+    if conform is not None:
+        if not isinstance(conform, Sphere):
+            raise InputError("conform must be a liverplan.filling.Sphere(center, radius) or None")
+        grid = conform.project(grid)
+    return FilledGrid(grid, u, v, tuple(int(c) for c in corners))
+
+
+def _validate_contour(contour_points) -> np.ndarray:
+    points = as_points(contour_points, "contour", min_count=MIN_CONTOUR_POINTS)
+    steps = np.linalg.norm(np.diff(points, axis=0, append=points[:1]), axis=1)
+    scale = np.ptp(points, axis=0).max()
+    if not scale > 0:
+        raise InputError("contour: all points coincide; a closed contour around the resection is needed")
+    # Consecutive duplicates (including a repeated closing point) would give zero-length
+    # chords and a singular collocation system: keep one of each run.
+    points = points[steps > 1e-9 * scale]
+    if len(points) < MIN_CONTOUR_POINTS:
+        raise InputError(
+            f"contour: needs at least {MIN_CONTOUR_POINTS} distinct points, got {len(points)}; "
+            "resample the contour more densely"
+        )
+    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if singular[1] <= 1e-9 * singular[0]:
+        raise InputError(
+            "contour: the points are collinear, so they do not enclose an area to fill; "
+            "check the contour extraction"
+        )
+    return points
+
+
+def _split_corners(points: np.ndarray) -> np.ndarray:
+    """Four corner indices: equal arc-length arcs, largest corner quadrilateral."""
+    count = len(points)
+    steps = np.linalg.norm(np.diff(points, axis=0, append=points[:1]), axis=1)
+    length = steps.sum()
+    # Arc length at vertex k of the contour walked twice, so every start sees a full loop.
+    s = np.concatenate([[0.0], np.cumsum(np.tile(steps, 2))])
+    targets = s[:count, None] + length * np.arange(4) / 4.0
+    after = np.clip(np.searchsorted(s, targets), 1, 2 * count)
+    nearer_before = (targets - s[after - 1]) < (s[after] - targets)
+    offsets = np.where(nearer_before, after - 1, after)
+    offsets[:, 0] = np.arange(count)
+    # Every arc needs two segments at least; fall back to equal vertex counts otherwise.
+    bad = np.any(np.diff(np.concatenate([offsets, offsets[:, :1] + count], axis=1), axis=1) < 2, axis=1)
+    offsets[bad] = np.arange(count)[bad, None] + (np.arange(4) * count) // 4
+    corners = points[offsets % count]
+    area = 0.5 * np.linalg.norm(
+        np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1]), axis=1
+    )
+    to_next = np.roll(corners, -1, axis=1) - corners
+    to_previous = np.roll(corners, 1, axis=1) - corners
+    sines = np.linalg.norm(np.cross(to_next, to_previous), axis=2) / (
+        np.linalg.norm(to_next, axis=2) * np.linalg.norm(to_previous, axis=2)
+    )
+    # Area alone ties on every ellipse (all conjugate-diameter parallelograms have area
+    # 2ab); the smallest corner sine prefers the near-rectangular split, whose corner
+    # cells are the least skewed.
+    score = area * sines.min(axis=1)
+    # Tolerance so that symmetric contours (all starts equal up to rounding) pick the
+    # first start deterministically.
+    best = int(np.flatnonzero(score >= score.max() * (1.0 - 1e-9))[0])
+    return offsets[best] % count
+
+
+def _arc(points: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """Contour points from index start to index stop inclusive, walking forward cyclically."""
+    if stop <= start:
+        stop += len(points)
+    return points[np.arange(start, stop + 1) % len(points)]
+
+
+def _boundary(arc: np.ndarray, params: np.ndarray) -> np.ndarray:
+    curve = bspline_curve(arc, degree=min(3, len(arc) - 1))
+    samples = curve(params)
+    # The interpolant passes through the end points up to rounding; make the corners
+    # shared exactly by the two boundary curves that meet there.
+    samples[0], samples[-1] = arc[0], arc[-1]
+    return samples
