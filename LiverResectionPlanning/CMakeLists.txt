@@ -11,11 +11,15 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/__init__.py
   liverplan/bspline.py
   liverplan/case.py
+  liverplan/contour.py
+  liverplan/efa.py
   liverplan/errors.py
   liverplan/filling.py
   liverplan/geometry.py
   liverplan/io.py
   liverplan/phantom.py
+  liverplan/render.py
+  liverplan/report.py
   liverplan/segments.py
   liverplan/stattests.py
   liverplan/study.py

@@ -1,0 +1,454 @@
+"""Offscreen VTK renders of a resection plan (PNG bytes), and the OpenGL probe.
+
+A scene shows the liver translucent (its resected part highlighted), the tumours, the
+vessels, the contour and the resection surface coloured by its distance to the tumours
+(the point array ``DistanceToTumour_mm``): red below the safety-margin threshold, yellow in
+an uncertainty band above it, green beyond (METHOD.md 6).
+
+Rendering needs an OpenGL library. A process that loads a missing or broken one can
+crash rather than raise, so :func:`opengl_available` first renders a tiny scene in a
+subprocess, trying the window classes VTK offers (on Linux without a display: EGL, then
+OSMesa), and caches the first that works; :func:`render_views` then uses that class.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+import SimpleITK as sitk
+import vtk
+from vtk.util import numpy_support
+
+from .case import Case
+from .errors import InputError, LiverPlanError
+
+__all__ = [
+    "VIEWS",
+    "DISTANCE_ARRAY",
+    "MARGIN_COLOURS",
+    "opengl_available",
+    "opengl_backend",
+    "margin_colour_function",
+    "render_views",
+]
+
+log = logging.getLogger(__name__)
+
+DISTANCE_ARRAY = "DistanceToTumour_mm"
+
+#: view name -> (unit vector from the focal point to the camera, view-up), LPS.
+#: Anterior: the camera in front of the patient (-y), patient's right on the image's left.
+VIEWS = {
+    "anterior": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+    "posterior": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "superior": ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),
+    "inferior": ((0.0, 0.0, -1.0), (0.0, -1.0, 0.0)),
+    "left": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "right": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+}
+
+#: Margin map colours (RGB in [0, 1]): below the threshold, in the uncertainty band, above.
+MARGIN_COLOURS = {
+    "below": (0.86, 0.08, 0.08),
+    "band": (1.0, 0.86, 0.0),
+    "above": (0.1, 0.72, 0.18),
+}
+
+# Hues chosen away from the margin map's red, yellow and green, so the map reads at a glance.
+_LIVER_RGB = (0.86, 0.66, 0.58)
+_RESECTED_RGB = (0.2, 0.72, 0.82)
+_TUMOUR_RGB = (0.66, 0.22, 0.74)
+_CONTOUR_RGB = (0.12, 0.12, 0.14)
+_VESSEL_RGB = {"portal": (0.3, 0.42, 0.95), "hepatic": (0.2, 0.2, 0.62)}
+_OTHER_VESSEL_RGB = (0.45, 0.5, 0.7)
+_BACKGROUND_RGB = (1.0, 1.0, 1.0)
+
+_PROBE_MARK = "LIVERPLAN_OPENGL_OK"
+# Renders a lit white sphere on black and checks pixels were written: a context that
+# "succeeds" but draws nothing is no better than none.
+_PROBE_SOURCE = f"""
+import sys
+import vtk
+from vtkmodules import vtkRenderingOpenGL2 as gl
+name = sys.argv[1]
+window = vtk.vtkRenderWindow() if name == "default" else getattr(gl, name)()
+window.SetOffScreenRendering(1)
+window.SetSize(48, 48)
+renderer = vtk.vtkRenderer()
+renderer.SetBackground(0.0, 0.0, 0.0)
+window.AddRenderer(renderer)
+sphere = vtk.vtkSphereSource()
+mapper = vtk.vtkPolyDataMapper()
+mapper.SetInputConnection(sphere.GetOutputPort())
+actor = vtk.vtkActor()
+actor.SetMapper(mapper)
+renderer.AddActor(actor)
+window.Render()
+grab = vtk.vtkWindowToImageFilter()
+grab.SetInput(window)
+grab.ReadFrontBufferOff()
+grab.Update()
+scalars = grab.GetOutput().GetPointData().GetScalars()
+lit = max(scalars.GetRange(c)[1] for c in range(scalars.GetNumberOfComponents()))
+name = window.GetClassName()
+window.Finalize()
+if lit > 0:
+    print("{_PROBE_MARK}", name)
+"""
+
+_backend_cache: dict[str, str | None] = {}
+
+
+def _candidates() -> list[str]:
+    if os.environ.get("VTK_DEFAULT_OPENGL_WINDOW"):
+        # The user chose a window class: the default factory honours it.
+        return ["default", "vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow"]
+    if sys.platform.startswith("linux"):
+        on_display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        return (["default"] if on_display else []) + ["vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow"]
+    return ["default"]
+
+
+def _probe(candidate: str, timeout_s: float) -> str | None:
+    try:
+        result = subprocess.run(
+            [sys.executable, "-c", _PROBE_SOURCE, candidate],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError) as exc:
+        log.info("OpenGL probe of %s failed: %s", candidate, exc)
+        return None
+    for line in result.stdout.splitlines():
+        if line.startswith(_PROBE_MARK):
+            return line.split()[1]
+    log.info("OpenGL probe of %s failed (exit %s): %s", candidate, result.returncode, result.stderr[-500:])
+    return None
+
+
+def opengl_backend(*, refresh: bool = False, timeout_s: float = 60.0) -> str | None:
+    """The VTK render window class that renders offscreen here, or None.
+
+    Probed once per process, in a subprocess (a missing OpenGL library may crash the
+    process that loads it); ``refresh=True`` probes again.
+    """
+    if refresh or "backend" not in _backend_cache:
+        backend = None
+        application = getattr(sys.modules.get("slicer"), "app", None)
+        if application is not None:
+            # Inside the Slicer application the default window always renders.
+            backend = "default"
+        else:
+            for candidate in _candidates():
+                backend = _probe(candidate, timeout_s)
+                if backend is not None:
+                    break
+        _backend_cache["backend"] = backend
+    return _backend_cache["backend"]
+
+
+def opengl_available(*, refresh: bool = False) -> bool:
+    """True when offscreen OpenGL rendering works in this environment (cached probe)."""
+    return opengl_backend(refresh=refresh) is not None
+
+
+def _new_window(backend: str) -> vtk.vtkRenderWindow:
+    from vtkmodules import vtkRenderingOpenGL2 as opengl
+
+    window_class = getattr(opengl, backend, None)
+    return vtk.vtkRenderWindow() if backend == "default" or window_class is None else window_class()
+
+
+def margin_colour_function(
+    threshold_mm: float, uncertainty_mm: float = 5.0
+) -> tuple[vtk.vtkColorTransferFunction, tuple[float, float]]:
+    """Step colour map of the distance to the tumour, and the scalar range to map over.
+
+    Parameters
+    ----------
+    threshold_mm : float
+        Safety margin: distances below it (and negative ones, inside a tumour) are red.
+    uncertainty_mm : float
+        Width of the yellow band ``[threshold, threshold + uncertainty)``; green beyond.
+
+    Returns
+    -------
+    (vtkColorTransferFunction, (low, high)) : clamped steps; the range keeps the steps sharp
+    when the mapper samples the function into its colour texture.
+    """
+    if not (np.isfinite(threshold_mm) and threshold_mm >= 0):
+        raise InputError(f"the margin threshold must be a non-negative number of mm, got {threshold_mm}")
+    if not (np.isfinite(uncertainty_mm) and uncertainty_mm >= 0):
+        raise InputError(f"the uncertainty band must be a non-negative number of mm, got {uncertainty_mm}")
+    band_end = threshold_mm + uncertainty_mm
+    high = max(2.0 * band_end, 1.0)
+    low = -0.25 * high
+    step = 1e-6 * high
+    function = vtk.vtkColorTransferFunction()
+    function.AddRGBPoint(low, *MARGIN_COLOURS["below"])
+    function.AddRGBPoint(threshold_mm - step, *MARGIN_COLOURS["below"])
+    if uncertainty_mm > 0:
+        function.AddRGBPoint(threshold_mm, *MARGIN_COLOURS["band"])
+        function.AddRGBPoint(band_end - step, *MARGIN_COLOURS["band"])
+    function.AddRGBPoint(band_end, *MARGIN_COLOURS["above"])
+    function.AddRGBPoint(high, *MARGIN_COLOURS["above"])
+    function.ClampingOn()
+    return function, (low, high)
+
+
+def _with_normals(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
+    if polydata.GetPointData().GetNormals() is not None:
+        return polydata
+    normals = vtk.vtkPolyDataNormals()
+    normals.SetInputData(polydata)
+    normals.SplittingOff()
+    normals.Update()
+    return normals.GetOutput()
+
+
+def _surface_with_distances(plan, case: Case) -> vtk.vtkPolyData | None:
+    """The plan's surface mesh with its distance array (meshed again for a loaded plan)."""
+    mesh = plan.surface_mesh
+    if mesh is not None and mesh.GetPointData().GetArray(DISTANCE_ARRAY) is not None:
+        return mesh
+    if plan.surface is None or not case.tumours:
+        return mesh
+    from .margins import margin_map
+
+    if mesh is None:
+        mesh = plan.surface.mesh(resolution=plan.parameters.mesh_resolution)
+    return margin_map(mesh, case.tumours)
+
+
+def _resected_side(
+    plan, case: Case, points: np.ndarray, surface: vtk.vtkPolyData | None
+) -> np.ndarray | None:
+    """Per liver point: positive on the resected side, negative on the remnant side.
+
+    From the plan's masks when it has them (the volumetry's own answer); otherwise the signed
+    distance to the resection surface, oriented so the tumours lie on the positive side.
+    """
+    from .geometry import centre_of_mass, physical_to_index
+
+    volumetry = plan.volumetry
+    resected = getattr(volumetry, "resected_mask", None)
+    remnant = getattr(volumetry, "remnant_mask", None)
+    if resected is not None and remnant is not None:
+        from scipy import ndimage
+
+        # A smoothed two-sided indicator: surface points lie up to a voxel outside the
+        # parenchyma, where both masks are zero; the blur reaches them with the right sign.
+        inside = sitk.GetArrayViewFromImage(resected) > 0
+        outside = sitk.GetArrayViewFromImage(remnant) > 0
+        field = ndimage.gaussian_filter(inside.astype(np.float32), 1.0) - ndimage.gaussian_filter(
+            outside.astype(np.float32), 1.0
+        )
+        index = physical_to_index(resected, points)
+        return ndimage.map_coordinates(field, index[:, ::-1].T, order=1, mode="nearest")
+    if surface is None or not case.tumours:
+        return None
+    distance = vtk.vtkImplicitPolyDataDistance()
+    distance.SetInput(surface)
+
+    def signed(samples: np.ndarray) -> np.ndarray:
+        values = vtk.vtkDoubleArray()
+        distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(samples), deep=True), values)
+        return numpy_support.vtk_to_numpy(values).copy()
+
+    tumour_side = np.sign(np.sum(signed(np.array([centre_of_mass(t) for t in case.tumours]))))
+    return signed(points) * (tumour_side if tumour_side != 0 else 1.0)
+
+
+def _split_liver(plan, case: Case, surface) -> tuple[vtk.vtkPolyData, vtk.vtkPolyData | None]:
+    """(remnant part, resected part) of the liver surface; (liver, None) when unknown."""
+    from .geometry import points_of
+
+    liver = _with_normals(case.liver)
+    side = _resected_side(plan, case, points_of(liver), surface)
+    if side is None:
+        return liver, None
+    marked = vtk.vtkPolyData()
+    marked.ShallowCopy(liver)
+    marked.GetPointData().SetScalars(numpy_support.numpy_to_vtk(side.astype(np.float64), deep=True))
+    clip = vtk.vtkClipPolyData()
+    clip.SetInputData(marked)
+    clip.SetValue(0.0)
+    clip.GenerateClippedOutputOn()
+    clip.Update()
+    resected, remnant = vtk.vtkPolyData(), vtk.vtkPolyData()
+    resected.ShallowCopy(clip.GetOutput())
+    remnant.ShallowCopy(clip.GetClippedOutput())
+    return remnant, (resected if resected.GetNumberOfCells() else None)
+
+
+def _actor(polydata, rgb, *, opacity: float = 1.0, specular: float = 0.15) -> vtk.vtkActor:
+    mapper = vtk.vtkPolyDataMapper()
+    mapper.SetInputData(polydata)
+    mapper.ScalarVisibilityOff()
+    actor = vtk.vtkActor()
+    actor.SetMapper(mapper)
+    prop = actor.GetProperty()
+    prop.SetColor(*rgb)
+    prop.SetOpacity(opacity)
+    prop.SetSpecular(specular)
+    prop.SetSpecularPower(20.0)
+    return actor
+
+
+def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtk.vtkActor:
+    function, scalar_range = margin_colour_function(threshold_mm, uncertainty_mm)
+    mapper = vtk.vtkPolyDataMapper()
+    mapper.SetInputData(surface)
+    mapper.SetScalarModeToUsePointFieldData()
+    mapper.SelectColorArray(DISTANCE_ARRAY)
+    mapper.SetColorModeToMapScalars()
+    mapper.SetLookupTable(function)
+    mapper.UseLookupTableScalarRangeOff()
+    mapper.SetScalarRange(*scalar_range)
+    # Interpolating distances (not colours) keeps the band edges where they belong.
+    mapper.InterpolateScalarsBeforeMappingOn()
+    mapper.ScalarVisibilityOn()
+    # The surface is also a face of the highlighted resected part: draw it in front.
+    mapper.SetResolveCoincidentTopologyToPolygonOffset()
+    actor = vtk.vtkActor()
+    actor.SetMapper(mapper)
+    actor.GetProperty().SetAmbient(0.25)
+    actor.GetProperty().SetDiffuse(0.8)
+    actor.GetProperty().SetSpecular(0.0)
+    return actor
+
+
+def _contour_actor(points: np.ndarray) -> vtk.vtkActor:
+    from .geometry import polydata_from_arrays
+
+    closed = np.append(np.arange(len(points)), 0)
+    line = polydata_from_arrays(points, lines=[closed])
+    actor = _actor(line, _CONTOUR_RGB, specular=0.0)
+    actor.GetProperty().SetLineWidth(3.0)
+    actor.GetProperty().SetLighting(False)
+    return actor
+
+
+def _validated_views(views: Sequence[str], size) -> tuple[list[str], tuple[int, int]]:
+    names = [views] if isinstance(views, str) else list(views)
+    unknown = [name for name in names if name not in VIEWS]
+    if not names or unknown:
+        raise InputError(f"unknown view(s) {unknown or names}: choose among {', '.join(VIEWS)}")
+    try:
+        width, height = (int(s) for s in size)
+    except (TypeError, ValueError):
+        raise InputError(f"size must be (width, height) in pixels, got {size!r}") from None
+    if not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise InputError(f"image size must be 16 to 4096 pixels per side, got {width} x {height}")
+    return names, (width, height)
+
+
+def render_views(
+    plan,
+    case: Case,
+    *,
+    views: Sequence[str] = ("anterior", "superior"),
+    size: tuple[int, int] = (800, 600),
+    uncertainty_mm: float = 5.0,
+) -> dict[str, bytes]:
+    """Offscreen renders of a plan, one PNG per view.
+
+    Parameters
+    ----------
+    plan : ResectionPlan
+        An evaluated plan; a loaded one is meshed again from its surface.
+    case : Case
+        The case the plan was made on (liver, tumours, vessels; LPS, mm).
+    views : sequence of str
+        Names in :data:`VIEWS` (camera directions in the patient frame).
+    size : (width, height)
+        Pixels of each image.
+    uncertainty_mm : float
+        Width of the yellow band above ``plan.parameters.margin_threshold_mm``.
+
+    Returns
+    -------
+    dict view name -> PNG bytes (RGB, 8 bit), in the order of ``views``.
+
+    Raises
+    ------
+    InputError
+        Unknown view or bad size.
+    LiverPlanError
+        No OpenGL library for offscreen rendering (see :func:`opengl_available`).
+    """
+    names, (width, height) = _validated_views(views, size)
+    backend = opengl_backend()
+    if backend is None:
+        raise LiverPlanError(
+            "offscreen rendering needs an OpenGL library (EGL or OSMesa) and none works here: "
+            "install libegl1 and libgl1-mesa-dri (or libosmesa6), or make the report without renders"
+        )
+    threshold = float(plan.parameters.margin_threshold_mm)
+    surface = _surface_with_distances(plan, case)
+    remnant, resected = _split_liver(plan, case, surface)
+
+    renderer = vtk.vtkRenderer()
+    renderer.SetBackground(*_BACKGROUND_RGB)
+    renderer.SetUseDepthPeeling(1)
+    renderer.SetMaximumNumberOfPeels(12)
+    renderer.SetOcclusionRatio(0.0)
+    renderer.AddActor(_actor(remnant, _LIVER_RGB, opacity=0.22, specular=0.05))
+    if resected is not None:
+        renderer.AddActor(_actor(resected, _RESECTED_RGB, opacity=0.3, specular=0.05))
+    for tumour in case.tumours:
+        renderer.AddActor(_actor(_with_normals(tumour), _TUMOUR_RGB))
+    for name, vessel in case.vessels.items():
+        renderer.AddActor(_actor(_with_normals(vessel), _VESSEL_RGB.get(name, _OTHER_VESSEL_RGB)))
+    if surface is not None and surface.GetNumberOfCells():
+        if surface.GetPointData().GetArray(DISTANCE_ARRAY) is not None:
+            renderer.AddActor(_surface_actor(surface, threshold, uncertainty_mm))
+        else:
+            renderer.AddActor(_actor(surface, (0.6, 0.6, 0.6)))
+    if plan.contour_points is not None and len(plan.contour_points) > 1:
+        renderer.AddActor(_contour_actor(np.asarray(plan.contour_points, dtype=np.float64)))
+
+    window = _new_window(backend)
+    window.SetOffScreenRendering(1)
+    window.SetMultiSamples(0)  # depth peeling needs a single-sample buffer
+    window.SetAlphaBitPlanes(1)
+    window.SetSize(width, height)
+    window.AddRenderer(renderer)
+    bounds = case.liver.GetBounds()
+    centre = np.array([(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2, (bounds[4] + bounds[5]) / 2])
+    images: dict[str, bytes] = {}
+    try:
+        for name in names:
+            towards_camera, view_up = VIEWS[name]
+            camera = renderer.GetActiveCamera()
+            camera.SetFocalPoint(*centre)
+            camera.SetPosition(*(centre + np.asarray(towards_camera)))
+            camera.SetViewUp(*view_up)
+            renderer.ResetCamera(bounds)
+            camera.Zoom(1.25)
+            renderer.ResetCameraClippingRange()
+            window.Render()
+            images[name] = _png_bytes(window)
+    finally:
+        window.Finalize()
+    return images
+
+
+def _png_bytes(window: vtk.vtkRenderWindow) -> bytes:
+    grab = vtk.vtkWindowToImageFilter()
+    grab.SetInput(window)
+    grab.SetInputBufferTypeToRGB()
+    grab.ReadFrontBufferOff()
+    grab.Update()
+    writer = vtk.vtkPNGWriter()
+    writer.SetInputData(grab.GetOutput())
+    writer.WriteToMemoryOn()
+    writer.Write()
+    return numpy_support.vtk_to_numpy(writer.GetResult()).tobytes()

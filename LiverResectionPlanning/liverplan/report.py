@@ -1,0 +1,417 @@
+"""The plan report: one self-contained ``report.html``.
+
+Everything is inside the file (inline CSS, PNG renders as base64 data URIs, the remnant bar
+as inline SVG, the plan summary as embedded JSON), so it can be mailed or archived alone.
+Sections: alerts and warnings, the remnant percentage against the clinical thresholds
+(20 %, 30 %, 40 %, METHOD.md 5), volumes, per-tumour safety margins (METHOD.md 6), vessel
+contacts, offscreen 3D views (:mod:`liverplan.render`), parameters, inputs and timings.
+
+Every number is printed rounded and also carried exactly in the cell's ``data-value``
+attribute (``data-key`` names the summary field), so scripts can read the report back.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime
+import html
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .errors import LiverPlanError
+from .render import MARGIN_COLOURS, VIEWS, opengl_available, opengl_backend, render_views
+
+__all__ = [
+    "REMNANT_THRESHOLDS_PERCENT",
+    "write_report",
+    "report_html",
+    "remnant_bar_svg",
+    "opengl_available",
+    "opengl_backend",
+    "render_views",
+]
+
+log = logging.getLogger(__name__)
+
+#: Clinical reading of the remnant (METHOD.md 5): at least 20-30 % of the total liver for a
+#: healthy liver, 30-40 % or more after chemotherapy, steatosis or cirrhosis.
+REMNANT_THRESHOLDS_PERCENT = (20.0, 30.0, 40.0)
+
+_ZONES = (  # (from %, to %, fill, bar colour, reading)
+    (0.0, 20.0, "#f6d0cc", "#b3261e", "below 20 %: too small a remnant"),
+    (20.0, 30.0, "#fbe3c4", "#c76a00", "20-30 %: enough only for a healthy liver"),
+    (
+        30.0,
+        40.0,
+        "#fdf3c2",
+        "#8a7400",
+        "30-40 %: healthy liver; borderline after chemotherapy, steatosis, cirrhosis",
+    ),
+    (40.0, 100.0, "#d9eed7", "#22782f", "40 % or more: enough for an impaired liver too"),
+)
+
+_CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:2em auto;max-width:1100px;
+color:#1d1d1f;line-height:1.4;padding:0 1em}
+h1{font-size:1.6em;margin-bottom:.1em}h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px solid #ddd}
+.sub{color:#666;margin-top:0}
+table{border-collapse:collapse;margin:.5em 0}th,td{border:1px solid #d0d0d0;padding:.3em .7em;text-align:left}
+th{background:#f3f3f5}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.alert{border-left:6px solid #b3261e;background:#fbe9e7;padding:.6em 1em;margin:.6em 0}
+.warn{border-left:6px solid #c76a00;background:#fff4e5;padding:.6em 1em;margin:.6em 0}
+.note{border-left:6px solid #777;background:#f3f3f5;padding:.6em 1em;margin:.6em 0}
+tr.cut td{background:#fbe9e7}.bad{color:#b3261e;font-weight:600}
+figure{display:inline-block;margin:.5em 1em .5em 0}figure img{border:1px solid #ddd;max-width:100%}
+figcaption{color:#555;font-size:.9em}
+.swatch{display:inline-block;width:1.1em;height:1.1em;vertical-align:middle;margin:0 .3em 0 1em;border:1px solid #999}
+code{font-size:.9em}
+"""
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _hex(rgb: Sequence[float]) -> str:
+    return "#" + "".join(f"{round(255 * c):02x}" for c in rgb)
+
+
+def _number(
+    value: Any, digits: int, *, key: str | None = None, unit: str = "", css: str = "num", scale: float = 1.0
+) -> str:
+    """A table cell showing ``value * scale`` rounded; ``data-value`` keeps ``value`` exactly."""
+    if value is None:
+        return f'<td class="{css}">n/a</td>'
+    key_attribute = f' data-key="{_e(key)}"' if key else ""
+    shown = f"{float(value) * scale:.{digits}f}{unit}"
+    return f'<td class="{css}"{key_attribute} data-value="{_e(repr(value))}">{_e(shown)}</td>'
+
+
+def remnant_bar_svg(remnant_percent: float, *, width: int = 720) -> str:
+    """The remnant percentage as a horizontal bar against the clinical thresholds.
+
+    Parameters
+    ----------
+    remnant_percent : float
+        Remnant volume over total liver volume, in percent (clamped to [0, 100] for drawing).
+    width : int
+        Width of the drawing in pixels.
+
+    Returns
+    -------
+    str : an inline ``<svg>`` element (no external resources).
+    """
+    value = float(remnant_percent)
+    left, right, top, height = 10.0, width - 10.0, 26.0, 30.0
+
+    def x(percent: float) -> float:
+        return left + (right - left) * min(max(percent, 0.0), 100.0) / 100.0
+
+    zone = next(z for z in _ZONES if z[0] <= min(max(value, 0.0), 100.0) <= z[1])
+    parts = [
+        f'<svg width="{width}" height="92" viewBox="0 0 {width} 92" '
+        f'role="img" aria-label="remnant {value:.1f} % of the total liver volume">',
+        f"<title>Remnant {value:.1f} % of the total liver volume; thresholds 20, 30, 40 %</title>",
+    ]
+    for low, high, fill, _, reading in _ZONES:
+        parts.append(
+            f'<rect x="{x(low):.1f}" y="{top}" width="{x(high) - x(low):.1f}" height="{height}" fill="{fill}">'
+            f"<title>{_e(reading)}</title></rect>"
+        )
+    bar = height * 0.44
+    parts.append(
+        f'<rect class="remnant-bar" x="{left}" y="{top + (height - bar) / 2:.1f}" width="{x(value) - left:.1f}" '
+        f'height="{bar:.1f}" fill="{zone[3]}"/>'
+    )
+    for threshold in REMNANT_THRESHOLDS_PERCENT:
+        parts.append(
+            f'<line x1="{x(threshold):.1f}" y1="{top - 4}" x2="{x(threshold):.1f}" y2="{top + height + 4}" '
+            f'stroke="#333" stroke-width="1.5" stroke-dasharray="4 2"/>'
+            f'<text x="{x(threshold):.1f}" y="{top + height + 18}" font-size="12" text-anchor="middle" '
+            f'fill="#333">{threshold:.0f} %</text>'
+        )
+    parts.append(
+        f'<line x1="{x(value):.1f}" y1="{top - 6}" x2="{x(value):.1f}" y2="{top + height + 2}" stroke="#000" stroke-width="2"/>'
+        f'<text x="{min(max(x(value), left + 60), right - 60):.1f}" y="{top - 10}" font-size="14" font-weight="600" '
+        f'text-anchor="middle">remnant {value:.1f} %</text>'
+        f'<text x="{left}" y="{top + height + 18}" font-size="12" fill="#555">0 %</text>'
+        f'<text x="{right}" y="{top + height + 18}" font-size="12" fill="#555" text-anchor="end">100 %</text>'
+        "</svg>"
+    )
+    return "".join(parts)
+
+
+def _volumes_section(volumes: dict | None) -> str:
+    if volumes is None:
+        return '<div class="note">The plan has not been evaluated: re-evaluate it on its case to get volumes.</div>'
+    rows = [
+        ("Resected volume", "resected_ml", 1, " ml"),
+        ("Remnant volume", "remnant_ml", 1, " ml"),
+        ("Total liver volume", "total_ml", 1, " ml"),
+        ("Remnant / total", "remnant_percent", 1, " %"),
+        ("Tumour volume", "tumour_ml", 2, " ml"),
+    ]
+    body = "".join(
+        f"<tr><th>{label}</th>{_number(volumes.get(key), digits, key=f'volumes.{key}', unit=unit)}</tr>"
+        for label, key, digits, unit in rows
+        if key in volumes
+    )
+    spacing = volumes.get("spacing_mm")
+    if spacing is not None:
+        spacing_text = " x ".join(f"{float(s):g}" for s in spacing)
+        body += f'<tr><th>Voxel size</th><td class="num">{_e(spacing_text)} mm</td></tr>'
+    if volumes.get("barrier_voxels") is not None:
+        body += f"<tr><th>Barrier voxels (assigned to a side)</th>{_number(volumes['barrier_voxels'], 0, key='volumes.barrier_voxels')}</tr>"
+    reading = ""
+    if volumes.get("remnant_percent") is not None:
+        percent = float(volumes["remnant_percent"])
+        zone = next(z for z in _ZONES if z[0] <= min(max(percent, 0.0), 100.0) <= z[1])
+        reading = f"<p>{remnant_bar_svg(percent)}</p><p>Reading: {_e(zone[4])}.</p>"
+    return reading + f"<table>{body}</table>"
+
+
+def _tumour_number(margin: dict, index: int) -> int:
+    """1-based tumour number shown to the surgeon (margins are listed per tumour, in order)."""
+    stored = margin.get("tumour_index")
+    return stored + 1 if isinstance(stored, int) and not isinstance(stored, bool) else index + 1
+
+
+def _margins_section(margins: list[dict], threshold_mm: float) -> str:
+    if not margins:
+        return "<p>No safety margin (no tumour, or the plan has not been evaluated).</p>"
+    head = (
+        "<tr><th>Tumour</th><th>Safety margin</th><th>Surface through the tumour</th>"
+        f"<th>Surface closer than {threshold_mm:g} mm</th></tr>"
+    )
+    rows = []
+    for index, margin in enumerate(margins):
+        cuts = bool(margin.get("cuts_tumour"))
+        minimum = margin.get("min_mm")
+        below = minimum is not None and float(minimum) < threshold_mm
+        fraction = margin.get("fraction_below_threshold")
+        cells = [
+            f"<td>{_e(_tumour_number(margin, index))}</td>",
+            _number(
+                minimum,
+                2,
+                key=f"margins.{index}.min_mm",
+                unit=" mm",
+                css="num bad" if (cuts or below) else "num",
+            ),
+            '<td class="bad">CUTS THROUGH THE TUMOUR: no margin</td>' if cuts else "<td>no</td>",
+            _number(fraction, 1, key=f"margins.{index}.fraction_below_threshold", unit=" %", scale=100.0),
+        ]
+        rows.append(f'<tr class="{"cut" if cuts else ""}">{"".join(cells)}</tr>')
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _scalar(value: Any) -> bool:
+    return value is None or isinstance(value, (str, int, float, bool))
+
+
+def _contacts_section(contacts: list[dict]) -> str:
+    if not contacts:
+        return "<p>The resection surface touches no vessel (or the case has no vessels).</p>"
+    preferred = (
+        "vessel",
+        "name",
+        "count",
+        "n_contacts",
+        "calibre_mm",
+        "max_calibre_mm",
+        "min_calibre_mm",
+        "mean_calibre_mm",
+    )
+    keys: list[str] = [k for k in preferred if any(k in c for c in contacts)]
+    for contact in contacts:
+        keys += [k for k, v in contact.items() if k not in keys and _scalar(v)]
+    head = "".join(f"<th>{_e(k.replace('_', ' '))}</th>" for k in keys)
+    rows = []
+    for index, contact in enumerate(contacts):
+        cells = []
+        for key in keys:
+            value = contact.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                cells.append(f"<td>{_e('' if value is None else value)}</td>")
+            else:
+                digits = 0 if isinstance(value, int) else (1 if key.endswith("_mm") else 3)
+                cells.append(_number(value, digits, key=f"vessel_contacts.{index}.{key}"))
+        rows.append(f"<tr>{''.join(cells)}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+
+
+def _key_value_table(items: dict, *, digits: int | None = None, unit: str = "") -> str:
+    rows = []
+    for key, value in items.items():
+        if digits is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            rows.append(f"<tr><th>{_e(key)}</th>{_number(value, digits, unit=unit)}</tr>")
+        else:
+            shown = ", ".join(str(v) for v in value) if isinstance(value, (list, tuple)) else value
+            rows.append(f"<tr><th>{_e(key)}</th><td>{_e(shown)}</td></tr>")
+    return f"<table>{''.join(rows)}</table>"
+
+
+def _timings_section(timings: dict) -> str:
+    if not timings:
+        return "<p>No timings (the plan was not computed in this run).</p>"
+    rows = "".join(
+        f"<tr><th>{_e(stage)}</th>{_number(seconds, 1, key=f'timings_s.{stage}', unit=' ms', scale=1000.0)}</tr>"
+        for stage, seconds in timings.items()
+    )
+    total = sum(float(s) for s in timings.values())
+    return f"<table>{rows}<tr><th>total</th>{_number(total, 1, unit=' ms', scale=1000.0)}</tr></table>"
+
+
+def _views_section(plan, case, *, render: bool, views, size, uncertainty_mm: float) -> str:
+    threshold = float(plan.parameters.margin_threshold_mm)
+    if not render:
+        return '<div class="note" id="no-images">No 3D views: rendering was turned off for this report.</div>'
+    if case is None:
+        return '<div class="note" id="no-images">No 3D views: the report was made without the case.</div>'
+    if not opengl_available():
+        return (
+            '<div class="note" id="no-images">No 3D views: no OpenGL library for offscreen rendering works '
+            "on this machine (install libegl1 and libgl1-mesa-dri, or libosmesa6, and make the report "
+            "again). The tables above are complete.</div>"
+        )
+    try:
+        images = render_views(plan, case, views=views, size=size, uncertainty_mm=uncertainty_mm)
+    except LiverPlanError as exc:
+        log.warning("rendering failed: %s", exc)
+        return f'<div class="note" id="no-images">No 3D views: {_e(exc)}</div>'
+    colours = MARGIN_COLOURS
+    legend = (
+        "<p>Resection surface coloured by distance to the nearest tumour:"
+        f'<span class="swatch" style="background:{_hex(colours["below"])}"></span>below {threshold:g} mm'
+        f'<span class="swatch" style="background:{_hex(colours["band"])}"></span>'
+        f"{threshold:g} to {threshold + uncertainty_mm:g} mm"
+        f'<span class="swatch" style="background:{_hex(colours["above"])}"></span>'
+        f"{threshold + uncertainty_mm:g} mm or more. Liver translucent, its resected part in blue-green; "
+        "tumours purple; vessels blue; the contour black.</p>"
+    )
+    figures = []
+    for name, png in images.items():
+        data = base64.b64encode(png).decode("ascii")
+        caption = {
+            "anterior": "Anterior view (patient's right on the left)",
+            "superior": "Superior view (anterior up, patient's left on the left)",
+        }.get(name, f"{name.capitalize()} view")
+        figures.append(
+            f'<figure><img class="view" data-view="{_e(name)}" alt="{_e(caption)}" width="{size[0]}" '
+            f'height="{size[1]}" src="data:image/png;base64,{data}"><figcaption>{_e(caption)}</figcaption></figure>'
+        )
+    return legend + "".join(figures)
+
+
+def report_html(
+    plan,
+    case=None,
+    *,
+    title: str | None = None,
+    views: Sequence[str] = ("anterior", "superior"),
+    size: tuple[int, int] = (800, 600),
+    render: bool = True,
+    uncertainty_mm: float = 5.0,
+) -> str:
+    """The text of a plan's report (see :func:`write_report`)."""
+    from . import __version__
+
+    unknown = [v for v in ([views] if isinstance(views, str) else views) if v not in VIEWS]
+    if unknown:
+        from .errors import InputError
+
+        raise InputError(f"unknown view(s) {unknown}: choose among {', '.join(VIEWS)}")
+    summary = plan.summary()
+    parameters = plan.parameters
+    threshold = float(parameters.margin_threshold_mm)
+    heading = title or f"Resection plan: {plan.case_name}"
+    made = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
+    alerts = [
+        f'<div class="alert">The resection surface cuts through tumour {i + 1}: it has no safety margin. '
+        "Move the surface away from the tumour (reference points or control points).</div>"
+        for i, m in enumerate(summary["margins"])
+        if m.get("cuts_tumour")
+    ]
+    warnings = "".join(f"<li>{_e(w)}</li>" for w in summary["warnings"])
+    inputs = {
+        name: f"{record.get('path', '')} (SHA-256 {record.get('sha256', '')})"
+        for name, record in plan.inputs.items()
+    }
+    # "</" would end the script element early; JSON allows the escaped slash.
+    embedded = json.dumps(summary, allow_nan=False).replace("</", "<\\/")
+    sections = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{_e(heading)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{_e(heading)}</h1>",
+        f'<p class="sub">Case <b>{_e(plan.case_name)}</b> &middot; method {_e(parameters.method)} &middot; '
+        f"{_e(parameters.surface)} surface, degree {_e(' x '.join(map(str, parameters.degree)))} &middot; "
+        f"liverplan {_e(plan.version)} (report by {_e(__version__)}) &middot; {_e(made)}</p>",
+        *alerts,
+        f'<div class="warn"><b>Warnings</b><ul>{warnings}</ul></div>' if warnings else "",
+        "<h2>Volumes</h2>",
+        _volumes_section(summary["volumes"]),
+        f"<h2>Safety margins (threshold {threshold:g} mm)</h2>",
+        _margins_section(summary["margins"], threshold),
+        "<h2>Vessel contacts</h2>",
+        _contacts_section(summary["vessel_contacts"]),
+        "<h2>3D views</h2>",
+        _views_section(plan, case, render=render, views=views, size=size, uncertainty_mm=uncertainty_mm),
+        "<h2>Plan parameters</h2>",
+        _key_value_table(parameters.to_dict()),
+        "<h2>Inputs</h2>",
+        _key_value_table(inputs) if inputs else "<p>Built in memory (no input files).</p>",
+        "<h2>Timings</h2>",
+        _timings_section(summary["timings_s"]),
+        f'<script type="application/json" id="plan-summary">{embedded}</script>',
+        "</body></html>",
+    ]
+    return "\n".join(s for s in sections if s) + "\n"
+
+
+def write_report(
+    plan,
+    case,
+    path,
+    *,
+    title: str | None = None,
+    views: Sequence[str] = ("anterior", "superior"),
+    size: tuple[int, int] = (800, 600),
+    render: bool = True,
+    uncertainty_mm: float = 5.0,
+) -> Path:
+    """Write a self-contained HTML report of a plan, atomically.
+
+    Parameters
+    ----------
+    plan : ResectionPlan
+    case : Case or None
+        The case the plan was made on, for the 3D views (None: no views).
+    path : str or Path
+        The ``.html`` file to write (parent folders are made).
+    title : str, optional
+        Heading (default "Resection plan: <case name>").
+    views : sequence of str
+        Camera directions of the renders (:data:`liverplan.render.VIEWS`).
+    size : (width, height)
+        Pixels of each render.
+    render : bool
+        False: no renders (the report says so); the tables are always there. When no
+        OpenGL library works (:func:`opengl_available`) the report says that instead.
+    uncertainty_mm : float
+        Yellow band of the margin map above ``plan.parameters.margin_threshold_mm``.
+
+    Returns
+    -------
+    Path of the written report.
+    """
+    from .io import write_text
+
+    text = report_html(
+        plan, case, title=title, views=views, size=size, render=render, uncertainty_mm=uncertainty_mm
+    )
+    return write_text(path, text)
