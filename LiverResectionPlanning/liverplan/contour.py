@@ -49,8 +49,8 @@ MODES = ("cut", "band")
 #: Loops whose length is within this fraction of the longest loop count as tied; the tie is
 #: broken by the distance to the internal reference point (METHOD.md 1a).
 TIE_FRACTION = 0.01
-#: Band mode: consecutive contour points may be at most this many mean mesh edge lengths
-#: apart; a larger gap means the band is broken (too thin for the mesh).
+#: Band mode: consecutive contour points may be at most this many mean lengths of the mesh
+#: edges the sphere crosses apart; a larger gap means the band is broken (too thin).
 MAX_GAP_EDGES = 3.0
 # Reference points farther than this from the origin (mm) are certainly a units or frame mistake,
 # and squaring them would lose the precision the exact cut needs.
@@ -340,9 +340,9 @@ def spherical_contour(
         about their centroid in their best-fit plane (falling back, where that order has a
         gap, to the order of their nearest points along the exact cut).
     thickness_mm : float, optional
-        Band half-width ``k`` (mode "band" only); default half the mean mesh edge length.
-        Consecutive band points farther apart than :data:`MAX_GAP_EDGES` mean edge lengths
-        make a loop a broken fragment. A band loop zigzags across the band, so its length
+        Band half-width ``k`` (mode "band" only); default half the mean length of the mesh
+        edges the sphere crosses. Consecutive band points farther apart than
+        :data:`MAX_GAP_EDGES` such mean edge lengths make a loop a broken fragment. A band loop zigzags across the band, so its length
         exceeds the cut's; between loops of similar length the two modes may choose
         differently.
 
@@ -396,22 +396,28 @@ def spherical_contour(
 
 def _band_loops(points, triangles, center, radius, thickness_mm):
     """Algorithm 1's band of vertices, grouped into loops and ordered along each loop."""
-    mean_edge = _mean_edge_mm(points, triangles)
+    signed = np.linalg.norm(points - center, axis=1) - radius
+    inside = signed < 0
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    crossing = edges[inside[edges[:, 0]] != inside[edges[:, 1]]]
+    # The mesh's edge length where the sphere crosses it (meshes are often finer elsewhere).
+    local_edge = (
+        float(np.linalg.norm(points[crossing[:, 0]] - points[crossing[:, 1]], axis=1).mean())
+        if len(crossing)
+        else _mean_edge_mm(points, triangles)
+    )
     if thickness_mm is None:
-        thickness_mm = 0.5 * mean_edge
+        thickness_mm = 0.5 * local_edge
     if not (isinstance(thickness_mm, (int, float)) and np.isfinite(thickness_mm) and thickness_mm > 0):
         raise InputError(f"thickness_mm must be a positive number of mm, got {thickness_mm!r}")
-    signed = np.linalg.norm(points - center, axis=1) - radius
     selected = np.flatnonzero(np.abs(signed) < thickness_mm)
     if len(selected) == 0:
         return [], []
     # Group the band by mesh connectivity along the triangles the sphere crosses, plus the
     # edges between band vertices: two loops close in space but apart on the surface (two
     # lobes either side of a groove) stay apart unless the band itself joins them.
-    inside = signed < 0
     count = inside[triangles].sum(axis=1)
     crossed = triangles[(count == 1) | (count == 2)]
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     in_band = np.zeros(len(points), dtype=bool)
     in_band[selected] = True
     edges = np.concatenate(
@@ -423,7 +429,7 @@ def _band_loops(points, triangles, center, radius, thickness_mm):
     label = connected_components(graph, directed=False)[1][selected]
     by_label = np.argsort(label, kind="stable")
     groups = np.split(selected[by_label], np.flatnonzero(np.diff(label[by_label])) + 1)
-    max_gap = MAX_GAP_EDGES * mean_edge
+    max_gap = MAX_GAP_EDGES * local_edge
     loops, closed, cut = [], [], None
     for group in groups:  # one per loop on the surface, not per point
         loop = _angular_order(points[group])
@@ -497,25 +503,32 @@ def _project_to_surface(points, triangles, queries) -> np.ndarray:
 
     The closest triangle has all its vertices within ``d0 + L`` of the query (``d0`` the
     nearest-vertex distance, ``L`` the longest mesh edge): only triangles touching such
-    vertices are examined.
+    vertices are examined, each once (through its first corner inside that ball).
     """
     tree = cKDTree(points)
-    nearest_distance = tree.query(queries)[0]
-    longest_edge = np.linalg.norm(points[np.roll(triangles, -1, axis=1)] - points[triangles], axis=2).max()
-    neighbours = tree.query_ball_point(queries, nearest_distance + longest_edge * (1 + 1e-9))
+    reach = (
+        tree.query(queries)[0]
+        + np.linalg.norm(points[np.roll(triangles, -1, 1)] - points[triangles], axis=2).max()
+    )
+    neighbours = tree.query_ball_point(queries, reach * (1 + 1e-9))
     counts = np.fromiter(map(len, neighbours), dtype=np.int64, count=len(queries))
     vertices = np.concatenate(neighbours).astype(np.int64)
     query_of_vertex = np.repeat(np.arange(len(queries)), counts)
-    # Triangles around each vertex (CSR by vertex), expanded to (query, triangle) pairs.
+    # Corners around each vertex (CSR by vertex), expanded to (query, corner) pairs.
     corner_order = np.argsort(triangles.ravel(), kind="stable")
     starts = np.searchsorted(triangles.ravel()[corner_order], np.arange(len(points) + 1))
     fan_sizes = starts[vertices + 1] - starts[vertices]
     pair_query = np.repeat(query_of_vertex, fan_sizes)
     within = np.arange(fan_sizes.sum()) - np.repeat(np.cumsum(fan_sizes) - fan_sizes, fan_sizes)
-    pair_triangle = corner_order[np.repeat(starts[vertices], fan_sizes) + within] // 3
+    pair_triangle, pair_corner = np.divmod(corner_order[np.repeat(starts[vertices], fan_sizes) + within], 3)
     corners = points[triangles[pair_triangle]]
-    closest = _closest_points_on_triangles(queries[pair_query], corners[:, 0], corners[:, 1], corners[:, 2])
-    distance = np.linalg.norm(closest - queries[pair_query], axis=1)
+    pair_points = queries[pair_query]
+    in_ball = np.linalg.norm(corners - pair_points[:, None], axis=2) <= reach[pair_query, None]
+    in_ball[np.arange(len(pair_corner)), pair_corner] = True
+    unique = np.argmax(in_ball, axis=1) == pair_corner
+    pair_query, corners, pair_points = pair_query[unique], corners[unique], pair_points[unique]
+    closest = _closest_points_on_triangles(pair_points, corners[:, 0], corners[:, 1], corners[:, 2])
+    distance = np.linalg.norm(closest - pair_points, axis=1)
     best = np.lexsort((distance, pair_query))
     first = best[np.searchsorted(pair_query[best], np.arange(len(queries)))]
     return closest[first]

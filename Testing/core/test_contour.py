@@ -46,13 +46,18 @@ def mean_edge(mesh) -> float:
     return float(np.linalg.norm(points[np.roll(triangles, -1, axis=1)] - points[triangles], axis=2).mean())
 
 
-def crossing_edge_max(mesh, center, radius) -> float:
-    """Longest mesh edge with one end inside the sphere and one outside (the local edge length)."""
+def crossing_edges(mesh, center, radius) -> np.ndarray:
+    """Lengths of the mesh edges with one end inside the sphere and one outside."""
     points, triangles = points_of(mesh), triangles_of(mesh)
     inside = np.linalg.norm(points - center, axis=1) < radius
     edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     crossing = edges[inside[edges[:, 0]] != inside[edges[:, 1]]]
-    return float(np.linalg.norm(points[crossing[:, 0]] - points[crossing[:, 1]], axis=1).max())
+    return np.linalg.norm(points[crossing[:, 0]] - points[crossing[:, 1]], axis=1)
+
+
+def crossing_edge_max(mesh, center, radius) -> float:
+    """The longest crossing edge: the mesh's edge length where the sphere cuts it."""
+    return float(crossing_edges(mesh, center, radius).max())
 
 
 def sphere_through(p_external, direction, radius):
@@ -165,11 +170,12 @@ def test_band_and_cut_agree(ellipsoid):
     # Band points are mesh vertices within the band.
     vertex_distance = cKDTree(points_of(ellipsoid)).query(band.points)[0]
     assert vertex_distance.max() == 0.0
+    local_edge = crossing_edges(ellipsoid, p_external, cut.sphere_radius_mm).mean()
     radial = np.abs(np.linalg.norm(band.points - p_external, axis=1) - band.sphere_radius_mm)
-    assert radial.max() < 0.5 * mean_edge(ellipsoid)
+    assert radial.max() < 0.5 * local_edge
     # Ordered along the contour: no jump longer than the documented gap bound.
     steps = np.linalg.norm(np.roll(band.points, -1, axis=0) - band.points, axis=1)
-    assert steps.max() <= contour.MAX_GAP_EDGES * mean_edge(ellipsoid)
+    assert steps.max() <= contour.MAX_GAP_EDGES * local_edge
 
 
 @pytest.mark.parametrize("radius", [155.0, 158.0])
@@ -191,9 +197,12 @@ def test_band_ordering_falls_back_to_the_cut_order_for_a_folded_contour(two_lobe
     p_internal = np.array([0.0, -40.0, 20.0])
     cut = contour.spherical_contour(two_lobes, p_internal, p_external)
     band = contour.spherical_contour(two_lobes, p_internal, p_external, mode="band", thickness_mm=2.0)
-    assert hausdorff(band.points, cut.points) < crossing_edge_max(two_lobes, p_external, cut.sphere_radius_mm)
+    lengths = crossing_edges(two_lobes, p_external, cut.sphere_radius_mm)
+    bound = contour.MAX_GAP_EDGES * lengths.mean()
+    assert contour._max_gap(contour._angular_order(band.points)) > bound  # the fallback was needed
+    assert hausdorff(band.points, cut.points) < lengths.max()
     steps = np.linalg.norm(np.roll(band.points, -1, axis=0) - band.points, axis=1)
-    assert steps.max() <= contour.MAX_GAP_EDGES * mean_edge(two_lobes)
+    assert steps.max() <= bound
 
 
 def test_too_thin_band_is_a_broken_loop(ellipsoid):
