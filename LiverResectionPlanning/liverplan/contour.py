@@ -158,6 +158,8 @@ def initial_reference_points(liver, tumours, *, view_up=(0, 0, 1), view_directio
     tumours = list(tumours)
     if not tumours:
         raise InputError("no tumour given: the reference points are placed from at least one tumour")
+    if not all(isinstance(tumour, vtk.vtkPolyData) and tumour.GetNumberOfPoints() for tumour in tumours):
+        raise InputError("every tumour must be a vtkPolyData surface with points: check the tumour inputs")
     up = _reference_point(view_up, "camera up vector")
     direction = _reference_point(view_direction, "camera direction of projection")
     side = np.cross(up, direction)

@@ -271,6 +271,8 @@ def test_reference_point_errors(symmetric_case):
     liver, tumour = symmetric_case
     with pytest.raises(InputError, match="no tumour"):
         contour.initial_reference_points(liver, [])
+    with pytest.raises(InputError, match="every tumour must be a vtkPolyData surface"):
+        contour.initial_reference_points(liver, [tumour, vtk.vtkPolyData()])
     with pytest.raises(InputError, match="parallel"):
         contour.initial_reference_points(liver, tumour, view_up=(0, 1, 0), view_direction=(0, 2, 0))
     with pytest.raises(InputError, match="camera up vector"):

@@ -5,9 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pyefd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
 from liverplan import efa
 from liverplan.errors import InputError
-from scipy.spatial import cKDTree
 
 
 def star_contour(m: int = 240, seed: int = 0) -> np.ndarray:
@@ -57,6 +60,15 @@ def test_planar_contour_matches_pyefd():
     assert series.dc[2] == 0.0
     np.testing.assert_array_equal(series.harmonics, np.arange(1, order + 1))
     assert series.perimeter_mm == pytest.approx(np.linalg.norm(np.roll(xy, -1, 0) - xy, axis=1).sum())
+
+
+@settings(max_examples=25, deadline=None)
+@given(m=st.integers(min_value=8, max_value=300), seed=st.integers(min_value=0, max_value=2**31))
+def test_any_planar_star_contour_matches_pyefd(m, seed):
+    xy = star_contour(m, seed=seed)
+    series = efa.fit(np.column_stack([xy, np.zeros(m)]), harmonics=m // 2)
+    expected = pyefd.elliptic_fourier_descriptors(xy, order=m // 2)
+    np.testing.assert_allclose(series.coefficients[:, :4], expected, rtol=0, atol=1e-10)
 
 
 def test_tilted_planar_contour_rotates_pyefd_coefficients():
