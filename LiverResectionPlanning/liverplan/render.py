@@ -43,7 +43,10 @@ DISTANCE_ARRAY = "DistanceToTumour_mm"
 
 #: view name -> (unit vector from the focal point to the camera, view-up), LPS.
 #: Anterior: the camera in front of the patient (-y), patient's right on the image's left.
+#: "resection" (None here) faces the resection surface from the remnant side, wherever the
+#: cut lies (a fixed view may see the surface edge-on).
 VIEWS = {
+    "resection": None,
     "anterior": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
     "posterior": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
     "superior": ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),
@@ -367,7 +370,8 @@ def render_views(
     case : Case
         The case the plan was made on (liver, tumours, vessels; LPS, mm).
     views : sequence of str
-        Names in :data:`VIEWS` (camera directions in the patient frame).
+        Names in :data:`VIEWS` (camera directions in the patient frame; "resection" faces
+        the resection surface).
     size : (width, height)
         Pixels of each image.
     uncertainty_mm : float
@@ -426,7 +430,7 @@ def render_views(
     images: dict[str, bytes] = {}
     try:
         for name in names:
-            towards_camera, view_up = VIEWS[name]
+            towards_camera, view_up = VIEWS[name] or _facing_surface(surface, case)
             camera = renderer.GetActiveCamera()
             camera.SetFocalPoint(*centre)
             camera.SetPosition(*(centre + np.asarray(towards_camera)))
@@ -439,6 +443,35 @@ def render_views(
     finally:
         window.Finalize()
     return images
+
+
+def _facing_surface(surface, case: Case) -> tuple[np.ndarray, np.ndarray]:
+    """Camera direction facing the resection surface from the side away from the tumours.
+
+    The mean normal of the surface (area weighted by the triangle normals), signed so the
+    camera sits on the remnant side; up is the superior axis (+z, LPS) made orthogonal.
+    """
+    from .geometry import centre_of_mass, points_of, triangles_of
+
+    if surface is None or not surface.GetNumberOfCells():
+        return np.array(VIEWS["anterior"][0]), np.array(VIEWS["anterior"][1])
+    points = points_of(surface)
+    triangles = triangles_of(surface)
+    corners = points[triangles]
+    areas_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal = areas_normals.sum(axis=0)
+    if np.linalg.norm(normal) < 1e-12:
+        return np.array(VIEWS["anterior"][0]), np.array(VIEWS["anterior"][1])
+    normal /= np.linalg.norm(normal)
+    if case.tumours:
+        tumour = np.mean([centre_of_mass(t) for t in case.tumours], axis=0)
+        if np.dot(points.mean(axis=0) - tumour, normal) < 0:
+            normal = -normal
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(np.dot(up, normal)) > 0.95:
+        up = np.array([0.0, -1.0, 0.0])
+    up = up - np.dot(up, normal) * normal
+    return normal, up / np.linalg.norm(up)
 
 
 def _png_bytes(window: vtk.vtkRenderWindow) -> bytes:

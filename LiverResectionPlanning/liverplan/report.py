@@ -298,6 +298,7 @@ def _views_section(plan, case, *, render: bool, views, size, uncertainty_mm: flo
         caption = {
             "anterior": "Anterior view (patient's right on the left)",
             "superior": "Superior view (anterior up, patient's left on the left)",
+            "resection": "Facing the resection surface from the remnant side",
         }.get(name, f"{name.capitalize()} view")
         figures.append(
             f'<figure><img class="view" data-view="{_e(name)}" alt="{_e(caption)}" width="{size[0]}" '
