@@ -8,6 +8,8 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}.py
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/adapters.py
+  ${MODULE_NAME}Lib/display.py
+  ${MODULE_NAME}Lib/scene.py
   liverplan/__init__.py
   liverplan/bspline.py
   liverplan/case.py
@@ -41,7 +43,7 @@ slicerMacroBuildScriptedModule(
 
 #-----------------------------------------------------------------------------
 if(BUILD_TESTING)
-  # Register the unittest subclass in the main script as a ctest.
-  # Note that the test will also be available at runtime.
-  slicer_add_python_unittest(SCRIPT ${MODULE_NAME}.py)
+  # The self-test (LiverResectionPlanningTest in the module file) is registered as a ctest
+  # by Testing/Python/CMakeLists.txt; it is also available at runtime (Reload and Test).
+  add_subdirectory(${PROJECT_SOURCE_DIR}/Testing ${CMAKE_CURRENT_BINARY_DIR}/Testing)
 endif()

@@ -20,15 +20,17 @@ import numpy as np
 import SimpleITK as sitk
 import slicer
 import vtk
+from vtk.util import numpy_support
+
 from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
 from liverplan.errors import InputError
 from liverplan.geometry import index_to_physical_matrix, lps_to_ras, points_of, ras_to_lps
-from vtk.util import numpy_support
 
 __all__ = [
     "RAS_LPS_4X4",
     "ensure_scene_support",
     "polydata_from_model_node",
+    "ras_polydata",
     "set_model_polydata",
     "polydata_from_segment",
     "segment_ids",
@@ -45,6 +47,7 @@ __all__ = [
     "fill_table",
     "table_rows",
     "check_untransformed",
+    "save_scene",
 ]
 
 #: The 4x4 change of frame between RAS and LPS (its own inverse).
@@ -172,10 +175,15 @@ def polydata_from_model_node(node) -> vtk.vtkPolyData:
     return _flip_polydata(_transformed(polydata, node), ras_to_lps)
 
 
+def ras_polydata(polydata_lps: vtk.vtkPolyData) -> vtk.vtkPolyData:
+    """A copy of an LPS mesh in RAS (e.g. for a closed-surface segment)."""
+    return _flip_polydata(polydata_lps, lps_to_ras)
+
+
 def set_model_polydata(node, polydata_lps: vtk.vtkPolyData) -> None:
     """Show an LPS mesh in a model node (converted to RAS; arrays and normals kept)."""
     check_untransformed(node)
-    node.SetAndObservePolyData(_flip_polydata(polydata_lps, lps_to_ras))
+    node.SetAndObservePolyData(ras_polydata(polydata_lps))
 
 
 def segment_ids(segmentation_node, names_or_ids=None) -> list[str]:
@@ -455,3 +463,35 @@ def table_rows(table_node) -> dict[str, float]:
     if quantity is None or value is None:
         raise InputError(f"the table {_node_name(table_node)} is not a planning results table")
     return {quantity.GetValue(i): value.GetValue(i) for i in range(table.GetNumberOfRows())}
+
+
+def save_scene(scene, path) -> None:
+    """Save a scene as an .mrml file with every node's data written beside it.
+
+    What Slicer's "Save" does for a plain vtkMRMLScene: each storable node gets its
+    default storage node and writes its file into the scene's folder; nodes without one
+    (short texts, colour tables) are kept in the .mrml file itself.
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ensure_scene_support(scene)
+    scene.SetRootDirectory(str(path.parent))
+    nodes = scene.GetNodesByClass("vtkMRMLStorableNode")
+    for index in range(nodes.GetNumberOfItems()):
+        node = nodes.GetItemAsObject(index)
+        if node.GetStorageNode() is None:
+            node.AddDefaultStorageNode()
+        storage = node.GetStorageNode()
+        if storage is None:
+            continue
+        name = "".join(c if c.isalnum() or c in "-_" else "_" for c in node.GetName())
+        storage.SetFileName(
+            str(path.parent / f"{name}_{node.GetID()}.{storage.GetDefaultWriteFileExtension()}")
+        )
+        if not storage.WriteData(node):
+            raise InputError(f"could not write the data of '{node.GetName()}' to {path.parent}")
+    scene.SetURL(str(path))
+    if not scene.Commit():
+        raise InputError(f"could not write the scene file {path}")

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 import vtk
+from vtk.util import numpy_support
+
 from liverplan import InputError, phantom
 from liverplan.geometry import enclosed_volume_mm3, points_of
-from vtk.util import numpy_support
 
 from .conftest import slicer_or_skip
 

@@ -1,0 +1,176 @@
+"""The output nodes of a plan and how they show it.
+
+One plan has a plan node (a text node with the plan JSON) whose node references name its
+output nodes (:data:`OUTPUT_CLASSES`); this module creates missing outputs, styles them
+and writes the plan's geometry and numbers into them. Geometry arrives in LPS and goes
+through :mod:`LiverResectionPlanningLib.adapters`, the only place where the frame changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import slicer
+import vtk
+
+from liverplan.errors import InputError
+from liverplan.geometry import polydata_from_arrays
+
+from . import adapters
+
+__all__ = [
+    "OUTPUT_CLASSES",
+    "MARGIN_ARRAY",
+    "PlanNodes",
+    "output_nodes",
+    "show_margin_map",
+    "show_control_net",
+    "show_results",
+    "margin_color_table",
+    "control_polygon",
+    "result_rows",
+]
+
+#: Output roles (node references of the plan node) -> (MRML class, name suffix).
+OUTPUT_CLASSES = {
+    "resectionModel": ("vtkMRMLModelNode", "surface"),
+    "contourModel": ("vtkMRMLModelNode", "contour"),
+    "controlNet": ("vtkMRMLMarkupsFiducialNode", "control net"),
+    "controlPolygon": ("vtkMRMLModelNode", "control polygon"),
+    "resultsTable": ("vtkMRMLTableNode", "results"),
+    "resultSegmentation": ("vtkMRMLSegmentationNode", "volumes"),
+    "marginColors": ("vtkMRMLColorTableNode", "margin colours"),
+}
+#: Point array of the surface mesh holding the distance to the nearest tumour (mm).
+MARGIN_ARRAY = "DistanceToTumour_mm"
+_COLOURS = {"below": (0.9, 0.1, 0.1), "band": (1.0, 0.85, 0.0), "safe": (0.2, 0.75, 0.3)}
+_COLOUR_STEP_MM = 0.1
+
+
+@dataclass(frozen=True)
+class PlanNodes:
+    """The plan node (a text node with the plan JSON) and its output nodes."""
+
+    plan_node: object
+    resection_model: object
+    contour_model: object
+    control_net: object
+    control_polygon: object
+    results_table: object
+    result_segmentation: object
+    margin_colors: object
+
+
+def output_nodes(scene, plan_node) -> PlanNodes:
+    """The output nodes of a plan node, creating (and styling) the missing ones."""
+    found = {}
+    for role, (class_name, suffix) in OUTPUT_CLASSES.items():
+        node = plan_node.GetNodeReference(role)
+        if node is None:
+            node = scene.AddNewNodeByClass(class_name, f"{plan_node.GetName()} {suffix}")
+            if role != "marginColors":
+                node.CreateDefaultDisplayNodes()
+                _style(role, node.GetDisplayNode())
+            plan_node.SetNodeReferenceID(role, node.GetID())
+        found[role] = node
+    return PlanNodes(plan_node, *(found[role] for role in OUTPUT_CLASSES))
+
+
+def _style(role: str, display) -> None:
+    if role == "contourModel":
+        display.SetColor(0.1, 0.9, 0.9)
+        display.SetLineWidth(3.0)
+    elif role == "controlPolygon":
+        display.SetColor(0.6, 0.6, 0.6)
+    elif role == "resectionModel":
+        display.SetBackfaceCulling(False)
+        display.SetVisibility2D(True)
+
+
+def show_margin_map(nodes: PlanNodes, mesh_lps, threshold_mm: float, uncertainty_mm: float) -> None:
+    """Show the surface mesh coloured by its distance to the tumour (when it has one)."""
+    adapters.set_model_polydata(nodes.resection_model, mesh_lps)
+    top = margin_color_table(nodes.margin_colors, threshold_mm, uncertainty_mm)
+    display = nodes.resection_model.GetDisplayNode()
+    has_margins = mesh_lps.GetPointData().GetArray(MARGIN_ARRAY) is not None
+    display.SetScalarVisibility(has_margins)
+    if has_margins:
+        display.SetActiveScalarName(MARGIN_ARRAY)
+        display.SetAndObserveColorNodeID(nodes.margin_colors.GetID())
+        display.SetScalarRangeFlag(slicer.vtkMRMLDisplayNode.UseManualScalarRange)
+        display.SetScalarRange(0.0, top)
+
+
+def show_control_net(nodes: PlanNodes, net_lps) -> None:
+    """Show the control net as labelled markups points and as its polygon."""
+    net = np.asarray(net_lps, dtype=np.float64)
+    adapters.set_control_net(nodes.control_net, net)
+    adapters.set_model_polydata(nodes.control_polygon, control_polygon(net))
+
+
+def show_results(nodes: PlanNodes, plan) -> None:
+    """Write the results table; replace the "Resected" / "Remnant" segments when the plan
+    carries its volumetry masks (a plan read from a file does not until re-evaluated)."""
+    adapters.fill_table(nodes.results_table, result_rows(plan))
+    volumetry = plan.volumetry
+    if volumetry is None:
+        return
+    segmentation = nodes.result_segmentation
+    for segment_id, mask, colour in (
+        ("Resected", volumetry.resected_mask, (0.9, 0.3, 0.3)),
+        ("Remnant", volumetry.remnant_mask, (0.4, 0.7, 0.9)),
+    ):
+        segmentation.GetSegmentation().RemoveSegment(segment_id)
+        segmentation.AddSegmentFromBinaryLabelmapRepresentation(
+            adapters.oriented_image_from_mask(mask), segment_id, colour, segment_id
+        )
+
+
+def margin_color_table(node, threshold_mm: float, uncertainty_mm: float) -> float:
+    """Fill a colour table node for the margin map; returns the top of its scalar range.
+
+    Colours by distance to the tumour d (mm): red for d < threshold, yellow for
+    threshold <= d < threshold + uncertainty (margins that segmentation or registration
+    errors of that size could make insufficient), green beyond. Bins are 0.1 mm wide from
+    0, so thresholds on the 0.1 mm grid fall on a bin edge; larger d take the last colour.
+    """
+    threshold, band = float(threshold_mm), float(uncertainty_mm)
+    if threshold < 0 or band < 0:
+        raise InputError("the margin threshold and uncertainty must not be negative")
+    count = int(round((threshold + band + max(band, 2.0)) / _COLOUR_STEP_MM))
+    node.SetTypeToUser()
+    node.SetNumberOfColors(count)
+    for index in range(count):
+        centre = (index + 0.5) * _COLOUR_STEP_MM
+        key = "below" if centre < threshold else "band" if centre < threshold + band else "safe"
+        node.SetColor(index, key, *_COLOURS[key], 1.0)
+    top = count * _COLOUR_STEP_MM
+    node.GetLookupTable().SetRange(0.0, top)
+    return top
+
+
+def control_polygon(net) -> vtk.vtkPolyData:
+    """The control net's polygon: one polyline per row and per column (LPS)."""
+    net = np.asarray(net, dtype=np.float64)
+    rows, cols = net.shape[:2]
+    index = np.arange(rows * cols).reshape(rows, cols)
+    return polydata_from_arrays(net.reshape(-1, 3), lines=[*index, *index.T])
+
+
+def result_rows(plan) -> list[tuple[str, float, str]]:
+    """(quantity, value, unit) rows of the results table; an unevaluated plan says so."""
+    rows = [("Evaluated", 1.0 if plan.evaluated else 0.0, "yes = 1")]
+    if plan.volumes is not None:
+        volumes = plan.volumes
+        rows += [
+            ("Resected volume", volumes["resected_ml"], "ml"),
+            ("Remnant volume", volumes["remnant_ml"], "ml"),
+            ("Total liver volume", volumes["total_ml"], "ml"),
+            ("Remnant percentage", volumes["remnant_percent"], "%"),
+        ]
+    for index, margin in enumerate(plan.margins):
+        rows.append((f"Safety margin, tumour {index + 1}", margin.min_mm, "mm"))
+        rows.append((f"Cuts tumour {index + 1}", 1.0 if margin.cuts_tumour else 0.0, "yes = 1"))
+    rows.append(("Margin threshold", plan.parameters.margin_threshold_mm, "mm"))
+    return rows

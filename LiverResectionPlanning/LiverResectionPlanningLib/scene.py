@@ -1,0 +1,547 @@
+"""Resection plans in an MRML scene: compute them from scene nodes, show and edit them.
+
+:class:`ResectionPlanningSceneLogic` turns input nodes (liver, tumours and vessels as
+models or segments, the reference-point line or the drawn closed curve) into a
+:class:`liverplan.Case`, runs :func:`liverplan.plan_resection`, and keeps one set of
+output nodes per plan up to date:
+
+- the resection surface model, coloured by ``DistanceToTumour_mm`` with a colour table
+  that is red below the margin threshold, yellow in the uncertainty band above it
+  (threshold to threshold + uncertainty) and green beyond;
+- the contour model (closed polyline) and the control-net markups with their polygon;
+- a table of volumes and margins, and "Resected" / "Remnant" segments.
+
+A plan lives on the scene as a text node holding the plan JSON (docs/plan-format.md),
+with node references to its inputs and outputs, so saving and reopening the scene keeps
+it (:meth:`plans_in_scene`). Edits of the control net (or of the reference points) are
+observed; the re-evaluation they trigger is debounced through ``schedule(delay_ms,
+callback)`` (the module passes a Qt timer; without one, it runs at once).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable
+
+import numpy as np
+import slicer
+import vtk
+
+from liverplan import Case, LiverPlanError, ResectionPlan, plan_resection
+from liverplan.errors import InputError
+from liverplan.geometry import split_regions
+from liverplan.outputs import contour_polydata
+
+from . import adapters, display
+from .display import PlanNodes
+
+__all__ = ["PlanNodes", "ResectionPlanningSceneLogic", "ROLE_ATTRIBUTE", "PLAN_ROLE"]
+
+log = logging.getLogger(__name__)
+
+ROLE_ATTRIBUTE = "LiverResectionPlanning.Role"
+PLAN_ROLE = "Plan"
+_PREFIX = "LiverResectionPlanning."
+
+
+class ResectionPlanningSceneLogic:
+    """Plans in an MRML scene.
+
+    Parameters
+    ----------
+    scene : vtkMRMLScene
+    schedule : callable(delay_ms, callback), optional
+        Runs ``callback`` later; used to debounce re-evaluations while the user drags
+        points. None runs it at once (scripts, tests).
+    debounce_ms : int
+    on_error : callable(str), optional
+        Told the message of a re-evaluation that failed in an observer (where no caller
+        can catch it); the plan is then marked as not evaluated.
+    """
+
+    def __init__(
+        self, scene, *, schedule: Callable | None = None, debounce_ms: int = 300, on_error=None
+    ) -> None:
+        self.scene = scene
+        adapters.ensure_scene_support(scene)
+        self._schedule = schedule or (lambda delay_ms, callback: callback())
+        self.debounce_ms = int(debounce_ms)
+        self.on_error = on_error
+        self._plans: dict[str, ResectionPlan] = {}  # plan node ID -> plan with in-memory results
+        self._cases: dict[str, tuple] = {}  # plan node ID -> (input key, Case)
+        self._observations: dict[str, list] = {}
+        self._pending: dict[str, Callable] = {}
+        self._updating = False
+        self.evaluations = 0  # full re-evaluations run by observers (for the module's status line)
+
+    # ----------------------------------------------------------------- inputs
+    def add_case(self, case: Case, *, name: str | None = None) -> dict:
+        """Show a liverplan case in the scene (e.g. the phantom) and return its input nodes.
+
+        The liver becomes a model, the tumours one model (each separate part one tumour),
+        the vessels a segmentation with one segment per vessel: the node kinds surgeons
+        usually bring. Returns ``{"liver": node, "tumours": node, "vessels": node or None}``.
+        """
+        prefix = name or case.name
+        liver = self._new_model(f"{prefix} liver", case.liver, (0.85, 0.55, 0.45), opacity=0.35)
+        tumours = None
+        if case.tumours:
+            append = vtk.vtkAppendPolyData()
+            for tumour in case.tumours:
+                append.AddInputData(tumour)
+            append.Update()
+            tumours = self._new_model(f"{prefix} tumours", append.GetOutput(), (0.95, 0.85, 0.2))
+        vessels = None
+        if case.vessels:
+            vessels = self.scene.AddNewNodeByClass("vtkMRMLSegmentationNode", f"{prefix} vessels")
+            vessels.CreateDefaultDisplayNodes()
+            vessels.GetSegmentation().SetSourceRepresentationName("Closed surface")
+            for vessel, mesh in case.vessels.items():
+                vessels.AddSegmentFromClosedSurfaceRepresentation(
+                    adapters.ras_polydata(mesh), vessel, (0.3, 0.45, 0.9), vessel
+                )
+        return {"liver": liver, "tumours": tumours, "vessels": vessels}
+
+    def _new_model(self, name: str, polydata_lps, colour, *, opacity: float = 1.0):
+        node = self.scene.AddNewNodeByClass("vtkMRMLModelNode", name)
+        adapters.set_model_polydata(node, polydata_lps)
+        node.CreateDefaultDisplayNodes()
+        display = node.GetDisplayNode()
+        display.SetColor(*colour)
+        display.SetOpacity(opacity)
+        return node
+
+    def case_from_nodes(
+        self,
+        liver,
+        tumours=(),
+        vessels=(),
+        *,
+        liver_segment_id=None,
+        tumour_segment_ids=None,
+        vessel_segment_ids=None,
+        labelmap=None,
+        name: str | None = None,
+    ) -> Case:
+        """A :class:`liverplan.Case` (LPS) from scene nodes.
+
+        Parameters
+        ----------
+        liver : vtkMRMLModelNode or vtkMRMLSegmentationNode
+            With a segmentation, ``liver_segment_id`` names the liver segment (ID or name).
+        tumours, vessels : node or sequence of nodes
+            Model nodes (a model holding several separate tumours gives one tumour each),
+            or segmentation nodes with ``tumour_segment_ids`` / ``vessel_segment_ids``
+            (None: every segment except the liver's).
+        labelmap : vtkMRMLLabelMapVolumeNode, optional
+            Volumetry reference with liverplan's labels (0, 1 parenchyma, 2 + i tumours).
+        """
+        if liver is None:
+            raise InputError("choose the liver (a model or a segmentation) first")
+        if _is_segmentation(liver):
+            liver_mesh = adapters.polydata_from_segment(liver, _single_segment(liver, liver_segment_id))
+        else:
+            liver_mesh = adapters.polydata_from_model_node(liver)
+        tumour_meshes = []
+        for node in _as_list(tumours):
+            tumour_meshes += [
+                m for _, m in self._meshes_of(node, tumour_segment_ids, liver, liver_segment_id, split=True)
+            ]
+        vessel_meshes = {}
+        for node in _as_list(vessels):
+            vessel_meshes.update(self._meshes_of(node, vessel_segment_ids, liver, liver_segment_id))
+        label = adapters.image_from_volume_node(labelmap) if labelmap is not None else None
+        return Case(
+            name=name or liver.GetName(),
+            liver=liver_mesh,
+            tumours=tumour_meshes,
+            vessels=vessel_meshes,
+            liver_label=label,
+        )
+
+    def _meshes_of(self, node, segment_ids, liver, liver_segment_id, *, split: bool = False) -> list:
+        """(name, LPS mesh) pairs of a model node (split into its parts) or of segments."""
+        if _is_segmentation(node):
+            ids = adapters.segment_ids(node, segment_ids)
+            if node is liver:
+                ids = [s for s in ids if s != _single_segment(liver, liver_segment_id)]
+            segmentation = node.GetSegmentation()
+            return [
+                (segmentation.GetSegment(s).GetName(), adapters.polydata_from_segment(node, s)) for s in ids
+            ]
+        mesh = adapters.polydata_from_model_node(node)
+        parts = split_regions(mesh, min_volume_mm3=1.0) if split else [mesh]
+        return [
+            (node.GetName() + (f" {i + 1}" if len(parts) > 1 else ""), part) for i, part in enumerate(parts)
+        ]
+
+    def place_reference_points(
+        self, case: Case, line_node=None, *, camera_node=None, view_up=None, view_direction=None
+    ):
+        """Place P_I and P_E from the 3D view's camera (METHOD.md 1a) in a line node.
+
+        ``camera_node`` (a vtkMRMLCameraNode) gives the view; otherwise ``view_up`` and
+        ``view_direction`` (LPS), else an anterior view.
+        """
+        from liverplan.contour import initial_reference_points
+
+        if camera_node is not None:
+            view_up, view_direction = adapters.camera_view_lps(camera_node)
+        p_internal, p_external = initial_reference_points(
+            case.liver,
+            case.tumours,
+            view_up=(0, 0, 1) if view_up is None else view_up,
+            view_direction=(0, 1, 0) if view_direction is None else view_direction,
+        )
+        if line_node is None:
+            line_node = self.scene.AddNewNodeByClass("vtkMRMLMarkupsLineNode", "Reference points")
+            line_node.CreateDefaultDisplayNodes()
+        adapters.set_markups_points(line_node, np.array([p_internal, p_external]), ["P_I", "P_E"])
+        return line_node
+
+    # ------------------------------------------------------------------ plans
+    def create_plan(
+        self,
+        inputs: dict,
+        *,
+        reference_line=None,
+        closed_curve=None,
+        labelmap=None,
+        margin_uncertainty_mm: float = 2.0,
+        name: str = "Resection",
+        progress=None,
+        **parameters,
+    ) -> PlanNodes:
+        """Plan from scene nodes and show the result.
+
+        Parameters
+        ----------
+        inputs : dict
+            ``liver``, ``tumours``, ``vessels`` nodes and optionally ``liver_segment_id``,
+            ``tumour_segment_ids``, ``vessel_segment_ids`` (see :meth:`case_from_nodes`).
+        reference_line : vtkMRMLMarkupsLineNode
+            P_I then P_E, for ``method="sphere"``.
+        closed_curve : vtkMRMLMarkupsClosedCurveNode
+            The curve drawn on the liver, for ``method="curve"``.
+        **parameters
+            Keyword options of :func:`liverplan.plan_resection` (surface, degree, grid,
+            power, contour_points, spacing_mm, margin_threshold_mm, ...).
+        """
+        method = parameters.get("method", "sphere")
+        if method == "sphere" and reference_line is None:
+            raise InputError("choose or place the reference points (a line: P_I first, then P_E)")
+        if method == "curve" and closed_curve is None:
+            raise InputError("choose the closed curve drawn on the liver")
+        plan_node = self.scene.AddNewNodeByClass("vtkMRMLTextNode", self.scene.GenerateUniqueName(name))
+        plan_node.SetAttribute(ROLE_ATTRIBUTE, PLAN_ROLE)
+        self._store_inputs(plan_node, inputs, reference_line, closed_curve, labelmap)
+        plan_node.SetAttribute(_PREFIX + "MarginUncertaintyMm", repr(float(margin_uncertainty_mm)))
+        try:
+            plan = self._plan_from_scene(plan_node, parameters, progress=progress)
+        except Exception:
+            self.scene.RemoveNode(plan_node)  # no half-made plan left behind
+            raise
+        return self.show_plan(plan, plan_node)
+
+    def _plan_from_scene(self, plan_node, parameters: dict, *, progress=None) -> ResectionPlan:
+        case = self.case_of(plan_node)
+        if parameters.get("method", "sphere") == "sphere":
+            p_internal, p_external = adapters.line_endpoints(plan_node.GetNodeReference("referenceLine"))
+            return plan_resection(
+                case, p_internal=p_internal, p_external=p_external, progress=progress, **parameters
+            )
+        curve = adapters.points_from_markups(plan_node.GetNodeReference("contourCurve"))
+        return plan_resection(case, control_points=curve, progress=progress, **parameters)
+
+    def _store_inputs(self, plan_node, inputs, reference_line, closed_curve, labelmap) -> None:
+        plan_node.SetNodeReferenceID("liver", inputs["liver"].GetID())
+        for role in ("tumours", "vessels"):
+            for node in _as_list(inputs.get(role, ())):
+                plan_node.AddNodeReferenceID(role, node.GetID())
+        for role, node in (
+            ("referenceLine", reference_line),
+            ("contourCurve", closed_curve),
+            ("labelmap", labelmap),
+        ):
+            if node is not None:
+                plan_node.SetNodeReferenceID(role, node.GetID())
+        segments = {
+            key: inputs.get(key) for key in ("liver_segment_id", "tumour_segment_ids", "vessel_segment_ids")
+        }
+        plan_node.SetAttribute(_PREFIX + "Segments", json.dumps(segments))
+
+    def case_of(self, plan_nodes) -> Case:
+        """The case of a plan, rebuilt from its input nodes when they have changed."""
+        plan_node = _plan_node(plan_nodes)
+        liver = plan_node.GetNodeReference("liver")
+        if liver is None:
+            raise InputError(f"the plan '{plan_node.GetName()}' lost its liver node: load the liver again")
+        tumours = _references(plan_node, "tumours")
+        vessels = _references(plan_node, "vessels")
+        labelmap = plan_node.GetNodeReference("labelmap")
+        nodes = [liver, *tumours, *vessels] + ([labelmap] if labelmap is not None else [])
+        key = tuple((n.GetID(), n.GetMTime(), _data_mtime(n)) for n in nodes)
+        cached = self._cases.get(plan_node.GetID())
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        segments = json.loads(plan_node.GetAttribute(_PREFIX + "Segments") or "{}")
+        case = self.case_from_nodes(
+            liver, tumours, vessels, labelmap=labelmap, name=liver.GetName(), **segments
+        )
+        self._cases[plan_node.GetID()] = (key, case)
+        return case
+
+    def plan_of(self, plan_nodes) -> ResectionPlan:
+        """The plan stored on a plan node (with in-memory results when computed here)."""
+        plan_node = _plan_node(plan_nodes)
+        plan = self._plans.get(plan_node.GetID())
+        if plan is None:
+            text = plan_node.GetText()
+            if not text:
+                raise InputError(f"the plan node '{plan_node.GetName()}' holds no plan")
+            plan = ResectionPlan.from_json_string(text, source=plan_node.GetName())
+            self._plans[plan_node.GetID()] = plan
+        return plan
+
+    def show_plan(self, plan: ResectionPlan, plan_node=None) -> PlanNodes:
+        """Store a plan on its plan node and update (or create) every output node."""
+        if plan_node is None:
+            plan_node = self.scene.AddNewNodeByClass(
+                "vtkMRMLTextNode", self.scene.GenerateUniqueName("Resection")
+            )
+            plan_node.SetAttribute(ROLE_ATTRIBUTE, PLAN_ROLE)
+        self._plans[plan_node.GetID()] = plan
+        nodes = display.output_nodes(self.scene, plan_node)
+        self._updating = True
+        try:
+            plan_node.SetText(plan.to_json_string())
+            plan_node.SetAttribute(_PREFIX + "Warnings", json.dumps(list(plan.warnings)))
+            mesh = plan.surface_mesh
+            if mesh is None:  # an edited, not yet evaluated surface: show its shape
+                mesh = plan.surface.mesh(plan.parameters.mesh_resolution)
+            uncertainty = float(plan_node.GetAttribute(_PREFIX + "MarginUncertaintyMm") or 0.0)
+            display.show_margin_map(nodes, mesh, plan.parameters.margin_threshold_mm, uncertainty)
+            adapters.set_model_polydata(nodes.contour_model, contour_polydata(plan.contour_points))
+            display.show_control_net(nodes, plan.surface.control_points)
+            plan_node.SetAttribute(
+                _PREFIX + "NetShape", "{},{}".format(*plan.surface.control_points.shape[:2])
+            )
+            display.show_results(nodes, plan)
+        finally:
+            self._updating = False
+        self._observe(nodes)
+        return nodes
+
+    # ------------------------------------------------------------------ edits
+    def move_control_point(self, plan_nodes, i: int, j: int, position_lps) -> None:
+        """Move control point (i, j) of the net (LPS, mm), as a drag in the 3D view would."""
+        nodes = self.nodes_of(plan_nodes)
+        net = adapters.control_net_from_markups(nodes.control_net, _net_shape(nodes.plan_node))
+        net[i, j] = np.asarray(position_lps, dtype=np.float64)
+        adapters.set_control_net(nodes.control_net, net)
+
+    def reevaluate(self, plan_nodes, *, progress=None) -> ResectionPlan:
+        """Re-evaluate a plan with its control net as it is now in the scene: surface mesh,
+        volumes and margins (METHOD.md 4: the surface is re-evaluated, never re-fitted)."""
+        nodes = self.nodes_of(plan_nodes)
+        plan = self._edited_plan(nodes).reevaluate(self.case_of(nodes), progress=progress)
+        self.show_plan(plan, nodes.plan_node)
+        return plan
+
+    def replan(self, plan_nodes, *, progress=None) -> ResectionPlan:
+        """Plan again from the current reference points / curve with the same parameters."""
+        nodes = self.nodes_of(plan_nodes)
+        parameters = self.plan_of(nodes).parameters.to_dict()
+        plan = self._plan_from_scene(nodes.plan_node, parameters, progress=progress)
+        self.show_plan(plan, nodes.plan_node)
+        return plan
+
+    def _edited_plan(self, nodes: PlanNodes) -> ResectionPlan:
+        plan = self.plan_of(nodes)
+        net = adapters.control_net_from_markups(nodes.control_net, plan.surface.control_points.shape[:2])
+        moved = np.argwhere(np.any(np.abs(net - plan.surface.control_points) > 1e-9, axis=-1))
+        for i, j in moved:
+            plan = plan.with_control_point(int(i), int(j), net[i, j])
+        return plan
+
+    def set_live_update(self, plan_nodes, enabled: bool) -> None:
+        """Re-evaluate automatically (debounced) after every edit, or only show the edited
+        surface and mark the results as out of date until :meth:`reevaluate`."""
+        nodes = self.nodes_of(plan_nodes)
+        nodes.plan_node.SetAttribute(_PREFIX + "LiveUpdate", "1" if enabled else "0")
+
+    def _observe(self, nodes: PlanNodes) -> None:
+        plan_id = nodes.plan_node.GetID()
+        if plan_id in self._observations:
+            return
+        event = slicer.vtkMRMLMarkupsNode.PointModifiedEvent
+        watched = [(nodes.control_net, lambda caller, event_id: self._on_net_edited(plan_id))]
+        for role in ("referenceLine", "contourCurve"):
+            node = nodes.plan_node.GetNodeReference(role)
+            if node is not None:
+                watched.append((node, lambda caller, event_id: self._on_reference_edited(plan_id)))
+        self._observations[plan_id] = [
+            (node, node.AddObserver(event, callback)) for node, callback in watched
+        ]
+
+    def stop_observing(self) -> None:
+        """Remove every observer this logic added (call before dropping the logic)."""
+        for observations in self._observations.values():
+            for node, tag in observations:
+                node.RemoveObserver(tag)
+        self._observations.clear()
+
+    def _live(self, plan_id: str) -> bool:
+        node = self.scene.GetNodeByID(plan_id)
+        return node is not None and node.GetAttribute(_PREFIX + "LiveUpdate") != "0"
+
+    def _on_net_edited(self, plan_id: str) -> None:
+        if self._updating:
+            return
+        self._debounce(plan_id, lambda: self._run_edit(plan_id, full=self._live(plan_id)))
+
+    def _on_reference_edited(self, plan_id: str) -> None:
+        if not self._updating and self._live(plan_id):
+            self._debounce(plan_id, lambda: self._run_edit(plan_id, replan=True))
+
+    def _debounce(self, plan_id: str, callback: Callable) -> None:
+        first = plan_id not in self._pending
+        self._pending[plan_id] = callback  # the last edit wins
+        if first:
+            self._schedule(self.debounce_ms, lambda: self._fire(plan_id))
+
+    def _fire(self, plan_id: str) -> None:
+        callback = self._pending.pop(plan_id, None)
+        if callback is not None:
+            callback()
+
+    def _run_edit(self, plan_id: str, *, full: bool = False, replan: bool = False) -> None:
+        nodes = self.nodes_of(plan_id)
+        try:
+            if replan:
+                self.replan(nodes)
+            elif full:
+                self.reevaluate(nodes)
+            else:
+                self.show_plan(self._edited_plan(nodes), nodes.plan_node)
+            self.evaluations += 1
+        except LiverPlanError as exc:
+            log.warning("re-evaluation of %s failed: %s", nodes.plan_node.GetName(), exc)
+            nodes.plan_node.SetAttribute(_PREFIX + "LastError", str(exc))
+            adapters.fill_table(nodes.results_table, [("Evaluated", 0.0, "no: " + str(exc))])
+            if self.on_error is not None:
+                self.on_error(str(exc))
+            return
+        nodes.plan_node.RemoveAttribute(_PREFIX + "LastError")
+
+    # ------------------------------------------------------------- scene, files
+    def nodes_of(self, plan_nodes) -> PlanNodes:
+        """The PlanNodes of a plan node (or its ID), creating missing outputs."""
+        if isinstance(plan_nodes, PlanNodes):
+            return plan_nodes
+        node = self.scene.GetNodeByID(plan_nodes) if isinstance(plan_nodes, str) else plan_nodes
+        if node is None or node.GetAttribute(ROLE_ATTRIBUTE) != PLAN_ROLE:
+            raise InputError("choose a resection plan (a plan node made by this module)")
+        return display.output_nodes(self.scene, node)
+
+    def plans_in_scene(self) -> list[PlanNodes]:
+        """Every plan stored in the scene (e.g. after loading a saved scene), observed again."""
+        found = []
+        nodes = self.scene.GetNodesByClass("vtkMRMLTextNode")
+        for index in range(nodes.GetNumberOfItems()):
+            node = nodes.GetItemAsObject(index)
+            if node.GetAttribute(ROLE_ATTRIBUTE) == PLAN_ROLE:
+                plan_nodes = self.nodes_of(node)
+                self.plan_of(plan_nodes)
+                self._observe(plan_nodes)
+                found.append(plan_nodes)
+        return found
+
+    def save_plan(self, plan_nodes, path) -> None:
+        """Write the plan (with the control net as edited in the scene) to a plan file."""
+        nodes = self.nodes_of(plan_nodes)
+        self._edited_plan(nodes).to_json(path)
+
+    def load_plan(
+        self,
+        path,
+        inputs: dict,
+        *,
+        reference_line=None,
+        closed_curve=None,
+        labelmap=None,
+        margin_uncertainty_mm: float = 2.0,
+        evaluate: bool = True,
+    ) -> PlanNodes:
+        """Load a plan file for the given input nodes and show it (re-evaluated on them)."""
+        plan = ResectionPlan.from_json(path)
+        plan_node = self.scene.AddNewNodeByClass(
+            "vtkMRMLTextNode", self.scene.GenerateUniqueName(plan.case_name)
+        )
+        plan_node.SetAttribute(ROLE_ATTRIBUTE, PLAN_ROLE)
+        plan_node.SetAttribute(_PREFIX + "MarginUncertaintyMm", repr(float(margin_uncertainty_mm)))
+        self._store_inputs(plan_node, inputs, reference_line, closed_curve, labelmap)
+        if evaluate:
+            plan = plan.reevaluate(self.case_of(plan_node))
+        return self.show_plan(plan, plan_node)
+
+    def export_report(self, plan_nodes, folder, *, render: bool = False) -> dict:
+        """Write the plan's output folder (plan.json, meshes, masks, report.html)."""
+        from liverplan.outputs import prepare_output_folder, write_plan_outputs
+
+        nodes = self.nodes_of(plan_nodes)
+        plan = self.plan_of(nodes)
+        case = self.case_of(nodes)
+        if not plan.evaluated or plan.volumetry is None:
+            plan = self.reevaluate(nodes)
+        return write_plan_outputs(plan, case, prepare_output_folder(folder, force=True), render=render)
+
+    def save_scene(self, path) -> None:
+        """Save the scene as an .mrml file with every node's data written beside it."""
+        adapters.save_scene(self.scene, path)
+
+
+def _as_list(nodes) -> list:
+    if nodes is None:
+        return []
+    if isinstance(nodes, (list, tuple)):
+        return [n for n in nodes if n is not None]
+    return [nodes]
+
+
+def _is_segmentation(node) -> bool:
+    return node is not None and node.IsA("vtkMRMLSegmentationNode")
+
+
+def _single_segment(segmentation_node, segment_id) -> str:
+    if segment_id is None:
+        ids = adapters.segment_ids(segmentation_node)
+        if len(ids) != 1:
+            raise InputError(
+                f"the segmentation '{segmentation_node.GetName()}' has {len(ids)} segments: choose the liver segment"
+            )
+        return ids[0]
+    return adapters.segment_ids(segmentation_node, [segment_id])[0]
+
+
+def _references(node, role: str) -> list:
+    return [node.GetNthNodeReference(role, i) for i in range(node.GetNumberOfNodeReferences(role))]
+
+
+def _data_mtime(node) -> int:
+    for getter in ("GetPolyData", "GetImageData", "GetSegmentation"):
+        data = getattr(node, getter, lambda: None)()
+        if data is not None:
+            return data.GetMTime()
+    return 0
+
+
+def _plan_node(plan_nodes):
+    return plan_nodes.plan_node if isinstance(plan_nodes, PlanNodes) else plan_nodes
+
+
+def _net_shape(plan_node) -> tuple[int, int]:
+    shape = plan_node.GetAttribute(_PREFIX + "NetShape") or "4,4"
+    rows, cols = (int(v) for v in shape.split(","))
+    return rows, cols
