@@ -344,9 +344,9 @@ def spherical_contour(
     thickness_mm : float, optional
         Band half-width ``k`` (mode "band" only); default half the mean length of the mesh
         edges the sphere crosses. Consecutive band points farther apart than
-        :data:`MAX_GAP_EDGES` such mean edge lengths make a loop a broken fragment. A band loop zigzags across the band, so its length
-        exceeds the cut's; between loops of similar length the two modes may choose
-        differently.
+        :data:`MAX_GAP_EDGES` such mean edge lengths make a loop a broken fragment. A band
+        loop zigzags across the band, so its length exceeds the cut's; between loops of
+        similar length the two modes may choose differently.
 
     Returns
     -------
