@@ -287,7 +287,7 @@ def liver_like_case(
     )
 
 
-def _quadrant_volume_mm3(semi_axes: np.ndarray, x0: float, z0: float, nodes: int = 256) -> float:
+def _quadrant_volume_mm3(semi_axes: np.ndarray, x0: float, z0: float, nodes: int = 128) -> float:
     """Volume of {x < x0, z < z0} inside the origin-centred ellipsoid of ``semi_axes``.
 
     Slices at fixed x are ellipses of semi-axes (b r, c r), r = sqrt(1 - x^2 / a^2); the part

@@ -17,13 +17,29 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import SimpleITK as sitk
+import vtk
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .case import FIRST_TUMOUR_VALUE, LIVER_VALUE
-from .errors import InputError
-from .geometry import as_points, index_to_physical
+from .errors import InputError, InvalidPlanError
+from .geometry import (
+    as_points,
+    index_to_physical,
+    index_to_physical_matrix,
+    label_from_surface,
+    polydata_from_arrays,
+    surface_from_label,
+)
 
-__all__ = ["Territories", "vascular_territories", "branches_from_label"]
+__all__ = [
+    "Territories",
+    "AnatomicalPlan",
+    "vascular_territories",
+    "branches_from_label",
+    "anatomical_plan",
+    "resection_boundary",
+]
 
 
 @dataclass(frozen=True)
@@ -162,23 +178,259 @@ def vascular_territories(liver_label: sitk.Image, branches, *, workers: int = 1)
     return Territories(labelmap, names, values, volumes, liver_label)
 
 
-def _tumour_masks(territories: Territories, tumours) -> list[np.ndarray]:
-    """Boolean (z, y, x) masks of each tumour on the territories' grid."""
-    from .geometry import label_from_surface
+def _tumour_masks(territories: Territories, tumours, parenchyma: np.ndarray) -> list[np.ndarray]:
+    """Boolean (z, y, x) mask of each tumour, restricted to the parenchyma.
 
-    reference = territories.labelmap
+    With meshes, tumour i is the voxel centres inside ``tumours[i]`` and the voxels of label
+    ``FIRST_TUMOUR_VALUE + i`` (as the PSR volumetry counts them); without, one tumour per
+    tumour label present, in increasing label order.
+    """
+    label = sitk.GetArrayViewFromImage(territories.liver_label)
     if tumours is None:
-        tumours = territories.liver_label
-    if isinstance(tumours, sitk.Image):
-        if tumours.GetSize() != reference.GetSize():
-            raise InputError("the tumour label image is not on the liver label's grid: resample it")
-        array = sitk.GetArrayViewFromImage(tumours)
-        present = [v for v in np.unique(array) if v >= FIRST_TUMOUR_VALUE]
-        return [array == v for v in present]
-    masks = []
-    for index, tumour in enumerate(tumours):
-        mask = sitk.GetArrayViewFromImage(label_from_surface(tumour, reference, value=1)) > 0
+        values = np.unique(label)
+        masks = [label == value for value in values[values >= FIRST_TUMOUR_VALUE]]
+    else:
+        tumours = [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours)
+        masks = []
+        for index, mesh in enumerate(tumours):
+            if not isinstance(mesh, vtk.vtkPolyData):
+                raise InputError(
+                    f"tumours[{index}] must be a closed vtkPolyData surface, got {type(mesh).__name__}"
+                )
+            inside = sitk.GetArrayViewFromImage(label_from_surface(mesh, territories.labelmap)) > 0
+            masks.append(inside | (label == FIRST_TUMOUR_VALUE + index))
+    masks = [mask & parenchyma for mask in masks]
+    if not masks:
+        raise InputError("no tumour: give tumour meshes or a label image with tumour labels (2, 3, ...)")
+    for index, mask in enumerate(masks):
         if not mask.any():
-            raise InputError(f"tumour {index + 1} covers no voxel of the liver label's grid")
-        masks.append(mask)
+            raise InputError(
+                f"tumour {index + 1} covers no parenchyma voxel: is it in the liver's frame (LPS, mm)?"
+            )
     return masks
+
+
+def _near(mask: np.ndarray, spacing_zyx: np.ndarray, margin_mm: float) -> np.ndarray:
+    """Voxels whose centre is within margin_mm of a voxel centre of ``mask`` (mask included)."""
+    if margin_mm <= 0:
+        return mask
+    # The distance transform is computed in the tumour's box grown by the margin only.
+    reach = np.ceil(margin_mm / spacing_zyx).astype(int) + 1
+    where = np.argwhere(mask)
+    low = np.maximum(where.min(axis=0) - reach, 0)
+    high = np.minimum(where.max(axis=0) + reach + 1, mask.shape)
+    box = tuple(slice(a, b) for a, b in zip(low, high, strict=True))
+    near = np.zeros_like(mask)
+    near[box] = ndimage.distance_transform_edt(~mask[box], sampling=spacing_zyx) <= margin_mm
+    return near
+
+
+def resection_boundary(resected: np.ndarray, remnant: np.ndarray, image: sitk.Image) -> vtk.vtkPolyData:
+    """The voxel faces between resected and remnant parenchyma, as a triangle mesh.
+
+    Parameters
+    ----------
+    resected, remnant : (z, y, x) bool ndarray
+        Disjoint masks on the grid of ``image``.
+    image : SimpleITK.Image
+        The grid (origin, spacing, direction honoured).
+
+    Returns
+    -------
+    vtkPolyData of triangles (two per face) in physical space (LPS, mm), normals pointing
+    from the resected side to the remnant; empty when the masks do not touch. Faces on the
+    liver's outer surface (resected next to background) are not part of it: this is the
+    cut surface inside the liver.
+    """
+    corners_all, normals = [], []
+    for axis in range(3):  # numpy axis: 0 = k, 1 = j, 2 = i
+        lower = [slice(None)] * 3
+        upper = [slice(None)] * 3
+        lower[axis], upper[axis] = slice(None, -1), slice(1, None)
+        for first, second, sign in ((resected, remnant, 1.0), (remnant, resected, -1.0)):
+            zyx = np.argwhere(first[tuple(lower)] & second[tuple(upper)])
+            if len(zyx) == 0:
+                continue
+            centre = zyx[:, ::-1].astype(np.float64)
+            index_axis = 2 - axis  # the (i, j, k) axis of the numpy axis
+            centre[:, index_axis] += 0.5
+            b, c = (index_axis + 1) % 3, (index_axis + 2) % 3
+            offsets = np.zeros((4, 3))
+            offsets[:, b] = (-0.5, 0.5, 0.5, -0.5)
+            offsets[:, c] = (-0.5, -0.5, 0.5, 0.5)
+            corners_all.append(centre[:, None, :] + offsets[None, :, :])
+            normal = np.zeros(3)
+            normal[index_axis] = sign
+            normals.append(np.repeat(normal[None, :], len(zyx), axis=0))
+    if not corners_all:
+        return polydata_from_arrays(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+    corners = np.concatenate(corners_all)  # (f, 4, 3) continuous indices
+    normal_index = np.concatenate(normals)
+    # Corners are on the half-integer lattice: merge them exactly through doubled indices.
+    keys = np.round(2.0 * corners.reshape(-1, 3)).astype(np.int64)
+    unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+    quads = inverse.reshape(-1, 4)
+    triangles = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    points = index_to_physical(image, unique / 2.0)
+    # Orient every triangle so that its normal points from resected to remnant (physical).
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    wanted = np.concatenate([normal_index, normal_index]) @ index_to_physical_matrix(image)[:3, :3].T
+    flip = np.einsum("ij,ij->i", np.cross(b - a, c - a), wanted) < 0
+    triangles[flip] = triangles[flip][:, ::-1]
+    return polydata_from_arrays(points, triangles)
+
+
+@dataclass(frozen=True)
+class AnatomicalPlan:
+    """An anatomical (segment-based) resection: the territories holding tumour removed.
+
+    Attributes
+    ----------
+    volumetry : liverplan.volumetry.Volumetry
+        The same fields as a PSR plan's (no region growth: ``seeds_used`` is empty and
+        ``barrier_voxels`` 0).
+    margins : tuple of liverplan.margins.Margin
+        Per tumour, the distances from the tumour to the resection boundary (``boundary``).
+    resected_territories : tuple of str
+        Names of the removed territories, in the territories' order.
+    tumour_territories : tuple of tuple of str
+        Per tumour, the territories holding at least one of its voxels.
+    boundary : vtkPolyData
+        The cut surface: voxel faces between resected and remnant parenchyma (LPS, mm).
+    margin_mm : float
+        The ``margin_mm`` the territories were chosen with.
+    warnings : tuple of str
+    """
+
+    volumetry: object
+    margins: tuple
+    resected_territories: tuple[str, ...]
+    tumour_territories: tuple[tuple[str, ...], ...]
+    boundary: vtk.vtkPolyData = field(repr=False)
+    margin_mm: float = 0.0
+    warnings: tuple[str, ...] = ()
+
+
+def anatomical_plan(
+    territories: Territories,
+    tumours=None,
+    *,
+    margin_mm: float = 0.0,
+    liver=None,
+    threshold_mm: float = 10.0,
+) -> AnatomicalPlan:
+    """Plan an anatomical resection: remove every territory holding tumour or near it.
+
+    Parameters
+    ----------
+    territories : Territories
+        From :func:`vascular_territories`.
+    tumours : sequence of vtkPolyData, optional
+        Closed tumour surfaces (LPS, mm). Tumour i is the voxels whose centre is inside
+        ``tumours[i]``, plus the voxels of label ``2 + i`` of the liver label. Default: the
+        tumour labels of the liver label image only (their surfaces are extracted for the
+        margins).
+    margin_mm : float >= 0
+        Also remove every territory with a voxel centre within this distance of a tumour
+        voxel centre (Euclidean distance transform in physical units). 0: only the
+        territories holding tumour voxels.
+    liver : vtkPolyData, optional
+        Liver surface, passed to :func:`liverplan.margins.safety_margins`.
+    threshold_mm : float
+        Margin threshold of ``Margin.fraction_below_threshold``.
+
+    Returns
+    -------
+    AnatomicalPlan
+        Its ``volumetry`` and ``margins`` are the types a PSR plan reports, so the two
+        plans compare field by field (:func:`liverplan.study.plan_rows`).
+
+    Notes
+    -----
+    The resection boundary is the set of voxel faces between a resected and a remnant
+    parenchyma voxel (:func:`resection_boundary`): the cut inside the liver, without the
+    liver's own surface. The margin of tumour i is the distance from its surface to that
+    boundary (:func:`liverplan.margins.safety_margins` on the boundary mesh), exact for
+    the voxelised cut: face centres and corners lie halfway between voxel centres, so the
+    boundary is within half a voxel of the territories' true interface.
+
+    Raises
+    ------
+    InputError
+        No tumour in the liver, a tumour outside it, a negative margin.
+    InvalidPlanError
+        The tumours reach every territory: no remnant would be left.
+    """
+    from .volumetry import Volumetry
+
+    if not isinstance(territories, Territories):
+        raise InputError("territories: expected the result of vascular_territories()")
+    margin_mm = float(margin_mm)
+    if not np.isfinite(margin_mm) or margin_mm < 0:
+        raise InputError(f"margin_mm must be a finite distance >= 0, got {margin_mm}")
+    labelmap = territories.labelmap
+    array = sitk.GetArrayViewFromImage(labelmap)
+    parenchyma = array > 0
+    masks = _tumour_masks(territories, tumours, parenchyma)
+    spacing_zyx = np.array(labelmap.GetSpacing()[::-1], dtype=np.float64)
+    name_of = dict(zip(territories.values, territories.names, strict=True))
+    holding = tuple(tuple(name_of[v] for v in np.unique(array[mask])) for mask in masks)
+    chosen = set()
+    for mask in masks:
+        chosen.update(int(v) for v in np.unique(array[_near(mask, spacing_zyx, margin_mm) & parenchyma]))
+    resected_names = tuple(
+        n for n, v in zip(territories.names, territories.values, strict=True) if v in chosen
+    )
+    resected = np.isin(array, sorted(chosen)) & parenchyma
+    remnant = parenchyma & ~resected
+    if not remnant.any():
+        raise InvalidPlanError(
+            "the tumours reach every territory: an anatomical resection would remove the whole liver "
+            + ("(lower margin_mm)" if margin_mm > 0 else "(no remnant)")
+        )
+    voxel_ml = _voxel_ml(labelmap)
+    total, removed = int(parenchyma.sum()), int(resected.sum())
+    remnant_percent = 100.0 * (total - removed) / total
+    warnings = []
+    if remnant_percent < 30.0:
+        warnings.append(
+            f"the remnant is {remnant_percent:.1f} % of the liver: below 30 % (the usual minimum after "
+            "chemotherapy, steatosis or cirrhosis; 20-30 % for a healthy liver)"
+        )
+    volumetry = Volumetry(
+        resected_ml=removed * voxel_ml,
+        remnant_ml=(total - removed) * voxel_ml,
+        total_ml=total * voxel_ml,
+        tumour_ml=int(np.logical_or.reduce(masks).sum()) * voxel_ml,
+        remnant_percent=remnant_percent,
+        resected_voxels=removed,
+        remnant_voxels=total - removed,
+        total_voxels=total,
+        resected_mask=_mask_image(resected, labelmap),
+        remnant_mask=_mask_image(remnant, labelmap),
+        seeds_used=np.zeros((0, 3)),
+        barrier_voxels=0,
+        warnings=tuple(warnings),
+    )
+    boundary = resection_boundary(resected, remnant, labelmap)
+    margins = _margins(boundary, tumours, masks, labelmap, liver, threshold_mm)
+    return AnatomicalPlan(
+        volumetry, tuple(margins), resected_names, holding, boundary, margin_mm, tuple(warnings)
+    )
+
+
+def _mask_image(mask: np.ndarray, reference: sitk.Image) -> sitk.Image:
+    image = sitk.GetImageFromArray(mask.astype(np.uint8))
+    image.CopyInformation(reference)
+    return image
+
+
+def _margins(boundary, tumours, masks, labelmap, liver, threshold_mm):
+    from .margins import safety_margins
+
+    if tumours is None:
+        # Tumours given by label only: their surfaces as the model generation makes them.
+        tumours = [surface_from_label(_mask_image(mask, labelmap), 1) for mask in masks]
+    elif isinstance(tumours, vtk.vtkPolyData):
+        tumours = [tumours]
+    return safety_margins(boundary, list(tumours), liver=liver, threshold_mm=threshold_mm)

@@ -32,13 +32,13 @@ def voxel_centres(image, mask):
 def test_phantom_truth_quarters_and_caps():
     a, b, c = 90.0, 70.0, 60.0
     whole = 4 / 3 * np.pi * a * b * c / 1000
-    centred = phantom.territory_case((a, b, c), tumours=())
+    centred = phantom.territory_case((a, b, c), tumours=(), spacing_mm=4.0)
     for volume in centred.truth["territory_ml"].values():
         assert volume == pytest.approx(whole / 4, rel=1e-12)
     # Off-centre planes: the two sectors on one side of x = x0 make a cap of height a + x0,
     # pi b c h^2 (3a - h) / (3 a^2).
     x0, z0 = 25.0, -15.0
-    shifted = phantom.territory_case((a, b, c), tumours=(), split_mm=(x0, z0))
+    shifted = phantom.territory_case((a, b, c), tumours=(), split_mm=(x0, z0), spacing_mm=4.0)
     truth = shifted.truth["territory_ml"]
     h = a + x0
     cap = np.pi * b * c * h**2 * (3 * a - h) / (3 * a**2) / 1000
@@ -127,3 +127,115 @@ def test_bad_branches_are_refused(centred):
         segments.vascular_territories(empty, {"a": [[0, 0, 0]]})
     with pytest.raises(InputError, match="no labelled voxel"):
         segments.vascular_territories(centred.liver_label, empty)
+
+
+# ----------------------------------------------------------------------------- anatomical plans
+
+
+@pytest.fixture(scope="module")
+def centred_plan(centred, centred_territories):
+    return segments.anatomical_plan(centred_territories, centred.tumours, liver=centred.liver)
+
+
+def test_ar_plan_of_a_tumour_in_one_sector_resects_exactly_that_sector(
+    centred, centred_territories, centred_plan
+):
+    from liverplan.volumetry import Volumetry
+
+    plan = centred_plan
+    assert centred.truth["tumour_territories"] == [["left-superior"]]
+    assert plan.resected_territories == ("left-superior",)
+    assert plan.tumour_territories == (("left-superior",),)
+    volumetry = plan.volumetry
+    assert isinstance(volumetry, Volumetry)
+    resected = sitk.GetArrayViewFromImage(volumetry.resected_mask) > 0
+    assert np.array_equal(resected, centred_territories.mask("left-superior"))
+    remnant = sitk.GetArrayViewFromImage(volumetry.remnant_mask) > 0
+    assert np.array_equal(
+        remnant, centred_territories.mask(["right-inferior", "right-superior", "left-inferior"])
+    )
+    truth = centred.truth["territory_ml"]
+    assert volumetry.resected_ml == pytest.approx(truth["left-superior"], rel=0.01)
+    assert volumetry.remnant_ml == pytest.approx(3 * truth["left-superior"], rel=0.01)
+    assert volumetry.resected_voxels + volumetry.remnant_voxels == volumetry.total_voxels
+    assert volumetry.remnant_percent == pytest.approx(75.0, abs=0.5)
+    assert volumetry.tumour_ml == pytest.approx(centred.truth["tumour_ml"][0], rel=0.03)
+
+
+def test_ar_margin_is_the_distance_to_the_cut_inside_the_liver(centred, centred_plan):
+    from liverplan.margins import Margin
+
+    (margin,) = centred_plan.margins
+    assert isinstance(margin, Margin)
+    # Tumour centre (40, 0, 30), radius 12; the cut is x = 0 (z > 0) and z = 0 (x > 0): the
+    # nearest cut point is (40, 0, 0), 30 - 12 = 18 mm away. The liver's own surface is
+    # nearer (z = 60 sqrt(1 - (40/90)^2) = 53.7 above the centre: 11.7 mm) but is no cut.
+    assert margin.min_mm == pytest.approx(18.0, abs=0.3)
+    assert not margin.cuts_tumour
+    np.testing.assert_allclose(margin.closest_on_surface, [40.0, 0.0, 0.0], atol=1.6)
+    np.testing.assert_allclose(margin.closest_on_tumour, [40.0, 0.0, 18.0], atol=1.0)
+    # Every point of the boundary is on one of the two planes.
+    points = geometry.points_of(centred_plan.boundary)
+    assert np.all((np.abs(points[:, 0]) < 1e-9) | (np.abs(points[:, 2]) < 1e-9))
+
+
+@pytest.mark.parametrize(
+    ("margin_mm", "expected"),
+    [(10.0, ("left-superior",)), (20.0, ("left-inferior", "left-superior")),
+     (30.0, ("right-superior", "left-inferior", "left-superior"))],
+)  # fmt: skip
+def test_margin_widens_the_resection_to_nearby_territories(centred, centred_territories, margin_mm, expected):
+    # Tumour voxels reach z >= 18 and x >= 28: the left-inferior voxels (z = -0.75) are
+    # 18.75 mm away, the right-superior ones (x = -0.75) 28.75 mm, the right-inferior 38 mm.
+    plan = segments.anatomical_plan(centred_territories, centred.tumours, margin_mm=margin_mm)
+    assert plan.resected_territories == expected
+    assert plan.margin_mm == margin_mm
+    assert plan.volumetry.resected_ml == pytest.approx(
+        sum(centred_territories.volumes_ml[name] for name in expected), rel=1e-12
+    )
+
+
+def test_two_tumours_in_two_sectors(centred):
+    from liverplan import study
+
+    case = phantom.territory_case(
+        tumours=(((40.0, 0.0, 30.0), 10.0), ((-45.0, 10.0, -25.0), 8.0)), spacing_mm=2.0
+    )
+    territories = segments.vascular_territories(case.liver_label, case.truth["branches_mm"])
+    plan = segments.anatomical_plan(territories, case.tumours)
+    assert plan.resected_territories == ("right-inferior", "left-superior")
+    assert plan.tumour_territories == (("left-superior",), ("right-inferior",))
+    assert len(plan.margins) == 2
+    # Nearest cut points (40, 0, 0) and (-45, 10, 0): 20 and 17 mm from the spheres.
+    assert plan.margins[0].min_mm == pytest.approx(20.0, abs=0.3)
+    assert plan.margins[1].min_mm == pytest.approx(17.0, abs=0.3)
+    rows = study.plan_rows(case.name, "AR", plan.volumetry, plan.margins)
+    assert [row["tumour"] for row in rows] == ["", "1", "2"]
+    assert rows[0]["remnant_percent"] == pytest.approx(50.0, abs=0.5)
+
+
+def test_tumours_from_the_label_image_only(centred, centred_territories, centred_plan):
+    plan = segments.anatomical_plan(centred_territories)
+    assert plan.resected_territories == centred_plan.resected_territories
+    assert plan.volumetry.resected_voxels == centred_plan.volumetry.resected_voxels
+    assert plan.margins[0].min_mm == pytest.approx(18.0, abs=1.0)
+
+
+def test_a_tumour_reaching_every_territory_leaves_no_anatomical_plan():
+    from liverplan import InvalidPlanError
+
+    case = phantom.territory_case(tumours=(((0.0, 0.0, 0.0), 10.0),), spacing_mm=3.0)
+    assert len(case.truth["tumour_territories"][0]) == 4
+    territories = segments.vascular_territories(case.liver_label, case.truth["branches_mm"])
+    with pytest.raises(InvalidPlanError, match="every territory"):
+        segments.anatomical_plan(territories, case.tumours)
+
+
+def test_bad_plan_inputs_are_refused(centred, centred_territories):
+    with pytest.raises(InputError, match="margin_mm"):
+        segments.anatomical_plan(centred_territories, centred.tumours, margin_mm=-1)
+    with pytest.raises(InputError, match="vascular_territories"):
+        segments.anatomical_plan(centred.liver_label, centred.tumours)
+    outside = phantom.sphere_mesh((500.0, 0.0, 0.0), 5.0)
+    with pytest.raises(InputError, match="tumour 2"):
+        segments.anatomical_plan(centred_territories, [centred.tumours[0], outside])
