@@ -19,6 +19,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/filling.py
   liverplan/geometry.py
   liverplan/io.py
+  liverplan/margins.py
   liverplan/phantom.py
   liverplan/render.py
   liverplan/report.py
@@ -26,6 +27,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/stattests.py
   liverplan/study.py
   liverplan/surface.py
+  liverplan/volumetry.py
   )
 
 set(MODULE_PYTHON_RESOURCES

@@ -1,0 +1,655 @@
+"""Safety margins and vessel contacts of a resection surface (METHOD.md section 6).
+
+For every point of the resection surface inside the liver, the exact distance to the
+closest point of each tumour's triangle surface (point-to-triangle, not vertex-to-vertex);
+the margin of a tumour is the smallest. A surface that enters a tumour has no margin: it
+is flagged (``cuts_tumour``) and its ``min_mm`` is minus the deepest penetration, never a
+positive number. Sign convention everywhere: distances are negative inside a tumour.
+
+Only the vertices that can matter are measured exactly (docs/algorithms.md, "Safety
+margins"): the distance ``d`` of a point to a mesh lies in ``[d_v - h, d_v]``, with ``d_v``
+the distance to the nearest mesh vertex (a KD-tree) and ``h`` the largest distance from a
+point of a triangle to its nearest corner; exact evaluation (VTK's cell locator, exact
+point-to-triangle, signed by the angle-weighted pseudonormal) is needed only where these
+bounds cannot decide.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import vtk
+from scipy.spatial import cKDTree
+from vtk.util import numpy_support
+
+from .errors import InputError
+from .geometry import clean_triangulate, points_of, triangles_of
+
+__all__ = [
+    "Margin",
+    "VesselContact",
+    "safety_margins",
+    "margin_map",
+    "vessel_contacts",
+    "contact_counts",
+    "risk_colours",
+    "clip_inside",
+    "signed_distances",
+    "DISTANCE_ARRAY",
+    "RISK_ARRAY",
+]
+
+#: Name of the per-point signed distance array added by :func:`margin_map`.
+DISTANCE_ARRAY = "DistanceToTumour_mm"
+#: Name of the per-point risk class array added by :func:`margin_map`.
+RISK_ARRAY = "MarginRisk"
+
+
+@dataclass(frozen=True)
+class Margin:
+    """Safety margin of one tumour.
+
+    Attributes
+    ----------
+    tumour_index : int
+        Position of the tumour in the ``tumours`` argument (0-based).
+    min_mm : float
+        Smallest distance from the in-liver resection surface's vertices to the tumour
+        surface (exact point-to-triangle), in mm. When ``cuts_tumour``: minus the deepest
+        penetration of the surface into the tumour (0.0 when only triangle interiors
+        cross it), never positive.
+    closest_on_surface, closest_on_tumour : (3,) float ndarray
+        Where ``min_mm`` is attained (the deepest surface point when cut), LPS mm.
+    cuts_tumour : bool
+        The surface enters the tumour: a vertex inside it, or a triangle crossing it.
+    fraction_below_threshold : float
+        Area fraction of the in-liver surface closer than ``threshold_mm`` to the tumour
+        (each vertex carries a third of its triangles' area).
+    threshold_mm : float
+    penetration_mm : float
+        Deepest vertex inside the tumour (0.0 when not cut).
+    surface_area_mm2 : float
+        Area of the in-liver resection surface that was measured.
+    """
+
+    tumour_index: int
+    min_mm: float
+    closest_on_surface: np.ndarray
+    closest_on_tumour: np.ndarray
+    cuts_tumour: bool
+    fraction_below_threshold: float
+    threshold_mm: float
+    penetration_mm: float = 0.0
+    surface_area_mm2: float = 0.0
+
+
+@dataclass(frozen=True)
+class VesselContact:
+    """One place where the resection surface crosses a vessel.
+
+    Attributes
+    ----------
+    vessel : str
+        Name of the vessel (the key of the ``vessels`` dict).
+    index : int
+        Number of the contact within that vessel, largest cross-section first.
+    centre_mm : (3,) float ndarray
+        Area centroid of the cross-section (the surface's part inside the vessel), LPS mm.
+    area_mm2 : float
+        Area of that cross-section.
+    calibre_mm : float
+        Approximate vessel calibre: minor diameter of the ellipse with the same second
+        moments as the cross-section (``4 sqrt(lambda_min)``), which an oblique cut
+        through a round vessel does not inflate.
+    equivalent_diameter_mm : float
+        Diameter of the circle of the same area, ``2 sqrt(A / pi)``.
+    length_mm : float
+        Major diameter of that ellipse (the cut's extent along the vessel).
+    """
+
+    vessel: str
+    index: int
+    centre_mm: np.ndarray
+    area_mm2: float
+    calibre_mm: float
+    equivalent_diameter_mm: float
+    length_mm: float
+
+
+def _triangle_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+    if not isinstance(polydata, vtk.vtkPolyData):
+        raise InputError(f"{what} must be a vtkPolyData triangle mesh, got {type(polydata).__name__}")
+    try:
+        triangles = triangles_of(polydata)
+    except InputError:
+        polydata = clean_triangulate(polydata)
+        triangles = triangles_of(polydata)
+    points = points_of(polydata)
+    if len(triangles) == 0:
+        raise InputError(f"{what} has no triangles")
+    if not np.all(np.isfinite(points)):
+        raise InputError(f"{what} has NaN or infinite coordinates")
+    return polydata, points, triangles
+
+
+def _closed_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray, np.ndarray]:
+    """A closed triangle mesh: the mesh, its points, triangles and unique edges."""
+    polydata, points, triangles = _triangle_mesh(polydata, what)
+    keys, counts, base = _edge_keys(triangles)
+    if np.any(counts != 2):
+        raise InputError(
+            f"{what} is not a closed surface (it has holes or non-manifold edges): close or remesh it"
+        )
+    return polydata, points, triangles, np.stack(np.divmod(keys, base), axis=1)
+
+
+def _mesh_list(meshes, what: str) -> list:
+    if isinstance(meshes, vtk.vtkPolyData):
+        return [meshes]
+    try:
+        return list(meshes)
+    except TypeError:
+        raise InputError(
+            f"{what} must be a vtkPolyData or a list of them, got {type(meshes).__name__}"
+        ) from None
+
+
+def _implicit_distance(polydata: vtk.vtkPolyData) -> vtk.vtkImplicitPolyDataDistance:
+    distance = vtk.vtkImplicitPolyDataDistance()
+    distance.SetInput(polydata)
+    return distance
+
+
+def _evaluate(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) -> np.ndarray:
+    """Exact signed distances of points (negative inside), one C++ loop."""
+    if len(points) == 0:
+        return np.zeros(0)
+    values = vtk.vtkDoubleArray()
+    distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(points), deep=True), values)
+    return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
+
+
+def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
+    """Largest distance from a point of a triangle to its nearest corner.
+
+    At most the circumradius (the circumcentre is the farthest point from the corners
+    when inside) and at most the longest edge (the triangle's diameter).
+    """
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    ab, bc, ca = (np.linalg.norm(u, axis=1) for u in (b - a, c - b, a - c))
+    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
+    return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
+
+
+class _Solid:
+    """A closed mesh with the structures the bounds need."""
+
+    def __init__(self, polydata, what: str) -> None:
+        self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
+        self.tree = cKDTree(self.points)
+        self.corner_bound = _corner_bound(self.points, self.triangles)
+        self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
+        self.distance = _implicit_distance(self.polydata)
+        corners = self.points[self.triangles]
+        self.triangle_centroids = corners.mean(axis=1)
+        self.triangle_radius = float(np.linalg.norm(corners - self.triangle_centroids[:, None], axis=2).max())
+        edge_vectors = self.points[self.edges[:, 1]] - self.points[self.edges[:, 0]]
+        self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
+
+    def box_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
+        outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
+        return np.sqrt(np.einsum("ij,ij->i", outside, outside))
+
+    def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the unsigned distance of points to the surface."""
+        # Threads pay off only for large queries.
+        upper, _ = self.tree.query(points, workers=-1 if len(points) > 20000 else 1)
+        return upper - self.corner_bound, upper
+
+    def in_box(self, points: np.ndarray) -> np.ndarray:
+        return np.all((points >= self.low) & (points <= self.high), axis=1)
+
+    def closest_point(self, point: np.ndarray) -> np.ndarray:
+        closest = [0.0, 0.0, 0.0]
+        self.distance.EvaluateFunctionAndGetClosestPoint(point, closest)
+        return np.array(closest)
+
+
+def signed_distances(points, closed_mesh: vtk.vtkPolyData, *, band_mm: float | None = None) -> np.ndarray:
+    """Exact signed distances of points to a closed triangle mesh (negative inside).
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+        LPS mm.
+    closed_mesh : vtkPolyData
+        Closed, consistently oriented triangle surface.
+    band_mm : float, optional
+        Only distances below this (in absolute value) are needed exactly: points provably
+        outside at more than ``band_mm`` get a value that is a lower bound above it.
+
+    Returns
+    -------
+    (n,) float ndarray, mm.
+    """
+    from .geometry import as_points
+
+    points = as_points(points, min_count=0)
+    solid = _Solid(closed_mesh, "the mesh")
+    return _signed(solid, points, band_mm)
+
+
+def _signed(solid: _Solid, points: np.ndarray, band_mm: float | None) -> np.ndarray:
+    if band_mm is None:
+        return _evaluate(solid.distance, points)
+    lower, _ = solid.bounds(points)
+    values = lower.copy()
+    needed = solid.in_box(points) | (lower <= band_mm)
+    values[needed] = _evaluate(solid.distance, points[needed])
+    return values
+
+
+def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
+    """The part of a surface inside a closed mesh (e.g. the resection surface inside the
+    liver), cut along the mesh by linear interpolation of the exact signed distance."""
+    surface, points, _ = _triangle_mesh(surface, "the resection surface")
+    solid = _Solid(closed_mesh, "the liver surface")
+    edge = _longest_edge(surface)
+    return _clip_by_values(surface, _signed(solid, points, edge))
+
+
+def _longest_edge(surface: vtk.vtkPolyData) -> float:
+    return _longest_edge_of(points_of(surface), triangles_of(surface))
+
+
+def _longest_edge_of(points: np.ndarray, triangles: np.ndarray) -> float:
+    if len(triangles) == 0:
+        return 0.0
+    corners = points[triangles]
+    return float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2))) * (1 + 1e-9)
+
+
+def _clip_by_values(surface: vtk.vtkPolyData, values: np.ndarray) -> vtk.vtkPolyData:
+    """Keep the part of the surface where the interpolated values are <= 0."""
+    copy = vtk.vtkPolyData()
+    copy.ShallowCopy(surface)
+    scalars = numpy_support.numpy_to_vtk(values, deep=True)
+    scalars.SetName("_clip_values")
+    copy.GetPointData().SetScalars(scalars)
+    clip = vtk.vtkClipPolyData()
+    clip.SetInputData(copy)
+    clip.SetValue(0.0)
+    clip.InsideOutOn()
+    clip.Update()
+    triangulate = vtk.vtkTriangleFilter()
+    triangulate.SetInputConnection(clip.GetOutputPort())
+    triangulate.PassLinesOff()
+    triangulate.PassVertsOff()
+    triangulate.Update()
+    output = vtk.vtkPolyData()
+    output.ShallowCopy(triangulate.GetOutput())
+    output.GetPointData().RemoveArray("_clip_values")
+    return output
+
+
+def _segments_cross_triangles(start, end, a, b, c) -> np.ndarray:
+    """Row-wise closed segment-triangle intersection (Moller & Trumbore 1997), inclusive
+    with a relative slack of 1e-9; coplanar pairs count as not crossing."""
+    direction = end - start
+    edge1, edge2 = b - a, c - a
+    p = np.cross(direction, edge2)
+    det = np.einsum("ij,ij->i", edge1, p)
+    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1) * np.linalg.norm(direction, axis=1)
+    ok = np.abs(det) > 1e-12 * scale
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = start - a
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, edge1)
+    v = np.einsum("ij,ij->i", direction, q) * inv
+    t = np.einsum("ij,ij->i", edge2, q) * inv
+    slack = 1e-9
+    return ok & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t >= -slack) & (t <= 1 + slack)
+
+
+def _pairs_within(
+    query: np.ndarray, radius: np.ndarray, targets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (query i, target j) with |query_i - target_j| <= radius_i."""
+    if len(query) == 0 or len(targets) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    found = cKDTree(targets).query_ball_point(query, radius)
+    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    if counts.sum() == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.repeat(np.arange(len(query)), counts), np.concatenate([f for f in found if f]).astype(np.int64)
+
+
+def _edges(triangles: np.ndarray) -> np.ndarray:
+    """Unique undirected edges (e, 2) of triangles, lower index first."""
+    if len(triangles) == 0:
+        return np.zeros((0, 2), np.int64)
+    keys, _, base = _edge_keys(triangles)
+    return np.stack(np.divmod(keys, base), axis=1)
+
+
+def _surface_crosses(points, triangles, lower, longest, solid: _Solid) -> bool:
+    """Whether a surface triangle crosses the tumour surface (both ways: a surface edge
+    through a tumour triangle, or a tumour edge through a surface triangle).
+
+    ``lower`` bounds each surface vertex's distance to the tumour from below; ``longest``
+    is the surface's longest edge. An edge touching the tumour has both ends within its
+    length of it, and a triangle meeting the tumour's box has its corners within its
+    diameter of the box, so only a few primitives near the tumour are tested.
+    """
+    close = lower[triangles] <= longest
+    edges = _edges(triangles[np.sum(close, axis=1) >= 2])
+    length = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
+    near = np.maximum(lower[edges[:, 0]], lower[edges[:, 1]]) <= length
+    edges, length = edges[near], length[near]
+    t_points, t_triangles = solid.points, solid.triangles
+    if len(edges):
+        middle = 0.5 * (points[edges[:, 0]] + points[edges[:, 1]])
+        e, t = _pairs_within(middle, 0.5 * length + solid.triangle_radius, solid.triangle_centroids)
+        tri = t_triangles[t]
+        start, end = points[edges[e, 0]], points[edges[e, 1]]
+        if _segments_cross_triangles(start, end, *(t_points[tri[:, k]] for k in range(3))).any():
+            return True
+    # Tumour edges through surface triangles that come near the tumour's box.
+    candidates = triangles[np.any(close, axis=1)]
+    corners = points[candidates]
+    overlapping = np.all((corners.max(axis=1) >= solid.low) & (corners.min(axis=1) <= solid.high), axis=1)
+    if not overlapping.any():
+        return False
+    s_triangles = candidates[overlapping]
+    s_centroids = points[s_triangles].mean(axis=1)
+    s_radius = np.linalg.norm(points[s_triangles] - s_centroids[:, None], axis=2).max(axis=1)
+    t_edges = solid.edges
+    middle = 0.5 * (t_points[t_edges[:, 0]] + t_points[t_edges[:, 1]])
+    s, e = _pairs_within(s_centroids, s_radius + 0.5 * solid.longest_edge, middle)
+    tri = s_triangles[s]
+    start, end = t_points[t_edges[e, 0]], t_points[t_edges[e, 1]]
+    return bool(_segments_cross_triangles(start, end, *(points[tri[:, k]] for k in range(3))).any())
+
+
+def _in_liver_surface(surface, liver) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+    surface, points, triangles = _triangle_mesh(surface, "the resection surface")
+    if liver is None:
+        return surface, points, triangles
+    clipped = clip_inside(surface, liver)
+    points, triangles = points_of(clipped), triangles_of(clipped)
+    if len(triangles) == 0:
+        raise InputError("the resection surface has no part inside the liver: no margin can be measured")
+    return clipped, points, triangles
+
+
+def safety_margins(surface, tumours, *, liver=None, threshold_mm: float = 10.0) -> list[Margin]:
+    """Safety margin of each tumour (METHOD.md section 6).
+
+    Parameters
+    ----------
+    surface : vtkPolyData
+        Resection surface (triangles, LPS mm), e.g. ``BezierSurface.mesh()``.
+    tumours : vtkPolyData or sequence of vtkPolyData
+        Closed tumour surfaces.
+    liver : vtkPolyData, optional
+        Closed liver surface: only the part of the resection surface inside it counts.
+    threshold_mm : float
+        Margin the plan must keep; ``fraction_below_threshold`` is the area fraction of
+        the in-liver surface closer than this.
+
+    Returns
+    -------
+    list of Margin, one per tumour, in the given order.
+    """
+    threshold_mm = float(threshold_mm)
+    if not np.isfinite(threshold_mm) or threshold_mm < 0:
+        raise InputError(f"threshold_mm must be a non-negative number, got {threshold_mm}")
+    tumour_list = _mesh_list(tumours, "tumours")
+    if not tumour_list:
+        raise InputError("no tumour given: a safety margin needs at least one closed tumour surface")
+    _, points, triangles = _in_liver_surface(surface, liver)
+    areas, longest = _triangle_areas(points, triangles)
+    return [
+        _margin(number, points, triangles, areas, longest, _Solid(mesh, f"tumour {number + 1}"), threshold_mm)
+        for number, mesh in enumerate(tumour_list)
+    ]
+
+
+def _margin(number, points, triangles, areas, longest, solid: _Solid, threshold_mm: float) -> Margin:
+    total_area = float(areas.sum())
+    # The distance to the tumour's box bounds the distance from below: points farther than
+    # both the threshold and an upper bound of the minimum cannot matter, so the rest of
+    # the work is on the few points near the tumour.
+    box_distance = solid.box_distance(points)
+    nearest = int(np.argmin(box_distance))
+    cutoff = max(threshold_mm, float(solid.bounds(points[nearest : nearest + 1])[1][0]))
+    near = np.flatnonzero(box_distance <= cutoff)
+    near_points = points[near]
+    lower, upper = solid.bounds(near_points)
+    lower = np.maximum(lower, box_distance[near])
+    boxed = np.flatnonzero(box_distance[near] == 0)
+    signed = np.full(len(near), np.nan)
+    signed[boxed] = _evaluate(solid.distance, near_points[boxed])
+    inside = boxed[signed[boxed] < 0]
+    if len(inside):
+        cut, best = True, int(inside[np.argmin(signed[inside])])
+    else:
+        # Candidates for the minimum: lower bound not above the best upper bound.
+        best_upper = min(upper.min(), signed[boxed].min() if len(boxed) else np.inf)
+        candidates = np.flatnonzero(np.isnan(signed) & (lower <= best_upper))
+        signed[candidates] = _evaluate(solid.distance, near_points[candidates])
+        best = int(np.nanargmin(signed))
+        lower_all = box_distance.copy()
+        lower_all[near] = lower
+        cut = _surface_crosses(points, triangles, lower_all, longest, solid)
+    # Below the threshold: decided by the bounds where they can, exactly elsewhere.
+    undecided = np.flatnonzero(np.isnan(signed) & (lower < threshold_mm) & (upper >= threshold_mm))
+    signed[undecided] = _evaluate(solid.distance, near_points[undecided])
+    below = np.zeros(len(points), bool)
+    below[near] = np.where(np.isnan(signed), upper < threshold_mm, signed < threshold_mm)
+    penetration = float(max(0.0, -signed[best])) if cut else 0.0
+    # Each vertex carries a third of the area of its triangles.
+    below_area = float(areas @ below[triangles].sum(axis=1)) / 3.0
+    return Margin(
+        tumour_index=number,
+        min_mm=(-penetration if penetration > 0 else 0.0) if cut else float(signed[best]),
+        closest_on_surface=near_points[best].copy(),
+        closest_on_tumour=solid.closest_point(near_points[best]),
+        cuts_tumour=bool(cut),
+        fraction_below_threshold=below_area / total_area if total_area > 0 else 0.0,
+        threshold_mm=threshold_mm,
+        penetration_mm=penetration,
+        surface_area_mm2=total_area,
+    )
+
+
+def margin_map(
+    surface, tumours, *, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0
+) -> vtk.vtkPolyData:
+    """The resection surface with per-point distances to the tumours, for risk display.
+
+    Parameters
+    ----------
+    surface : vtkPolyData
+        Resection surface (triangles, LPS mm). Not modified.
+    tumours : vtkPolyData or sequence of vtkPolyData
+        Closed tumour surfaces.
+    threshold_mm, uncertainty_mm : float
+        The margin and the width of the uncertainty band above it, for ``MarginRisk``.
+
+    Returns
+    -------
+    vtkPolyData
+        A copy of the surface with point arrays ``DistanceToTumour_mm`` (float64, exact
+        signed distance to the nearest tumour, negative inside one; the active scalars)
+        and ``MarginRisk`` (uint8: 0 beyond the band, 1 in the uncertainty band
+        ``[threshold, threshold + uncertainty)``, 2 below the margin, 3 inside a tumour),
+        for the usual colouring: red below the margin, yellow in the band (see
+        :func:`risk_colours`).
+    """
+    surface, points, _ = _triangle_mesh(surface, "the resection surface")
+    tumour_list = _mesh_list(tumours, "tumours")
+    distance = np.full(len(points), np.inf)
+    for number, mesh in enumerate(tumour_list):
+        solid = _Solid(mesh, f"tumour {number + 1}")
+        distance = np.minimum(distance, _evaluate(solid.distance, points))
+    risk = np.zeros(len(points), np.uint8)
+    risk[distance < threshold_mm + uncertainty_mm] = 1
+    risk[distance < threshold_mm] = 2
+    risk[distance < 0] = 3
+    output = vtk.vtkPolyData()
+    output.ShallowCopy(surface)
+    values = numpy_support.numpy_to_vtk(distance, deep=True)
+    values.SetName(DISTANCE_ARRAY)
+    classes = numpy_support.numpy_to_vtk(risk, deep=True)
+    classes.SetName(RISK_ARRAY)
+    output.GetPointData().AddArray(classes)
+    output.GetPointData().AddArray(values)
+    output.GetPointData().SetActiveScalars(DISTANCE_ARRAY)
+    return output
+
+
+def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtk.vtkColorTransferFunction:
+    """Colours for ``DistanceToTumour_mm``: dark red inside a tumour, red below the
+    margin, yellow in the uncertainty band, green beyond (steps, not a gradient)."""
+    colours = vtk.vtkColorTransferFunction()
+    steps = [
+        (-1e6, (0.45, 0.0, 0.0)),
+        (0.0, (0.9, 0.1, 0.1)),
+        (threshold_mm, (1.0, 0.85, 0.1)),
+        (threshold_mm + uncertainty_mm, (0.3, 0.75, 0.3)),
+    ]
+    for (value, colour), (following, _) in zip(steps, steps[1:] + [(1e6, None)]):
+        colours.AddRGBSegment(value, *colour, np.nextafter(following, -np.inf), *colour)
+    return colours
+
+
+def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) -> list[VesselContact]:
+    """Where the resection surface crosses each vessel.
+
+    The surface is clipped by each vessel's exact signed distance; each connected piece
+    of the part inside the vessel is one contact (a cross-section of the vessel).
+
+    Parameters
+    ----------
+    surface : vtkPolyData
+        Resection surface (triangles, LPS mm).
+    vessels : dict of str -> vtkPolyData
+        Closed vessel surfaces by name ("portal", "hepatic", ...).
+    liver : vtkPolyData, optional
+        Count only crossings inside the liver.
+    min_area_mm2 : float
+        Smaller cross-sections (slivers where the surface grazes a vessel) are ignored.
+
+    Returns
+    -------
+    list of VesselContact, by vessel (the dict's order), largest cross-section first.
+    Count them per vessel with :func:`contact_counts`.
+    """
+    if not isinstance(vessels, dict):
+        raise InputError(
+            f"vessels must be a dict of name -> closed vtkPolyData, got {type(vessels).__name__}"
+        )
+    cut, points, _ = _in_liver_surface(surface, liver)
+    edge = _longest_edge(cut)
+    contacts: list[VesselContact] = []
+    for name, mesh in vessels.items():
+        solid = _Solid(mesh, f"the {name} vessel")
+        # Exact values where the clip interpolates (within an edge of the vessel).
+        section = _clip_by_values(cut, _signed(solid, points, edge))
+        contacts.extend(_sections(str(name), section, min_area_mm2))
+    return contacts
+
+
+def _sections(name: str, section: vtk.vtkPolyData, min_area_mm2: float) -> list[VesselContact]:
+    if section.GetNumberOfPolys() == 0:
+        return []
+    connectivity = vtk.vtkPolyDataConnectivityFilter()
+    connectivity.SetInputData(section)
+    connectivity.SetExtractionModeToAllRegions()
+    connectivity.ColorRegionsOn()
+    connectivity.Update()
+    output = connectivity.GetOutput()
+    points, triangles = points_of(output), triangles_of(output)
+    cell_regions = output.GetCellData().GetArray("RegionId")
+    if cell_regions is not None:
+        region = numpy_support.vtk_to_numpy(cell_regions).astype(np.int64)
+    else:  # some VTK builds colour the points only; a triangle's corners share a region
+        region = numpy_support.vtk_to_numpy(output.GetPointData().GetArray("RegionId")).astype(np.int64)[
+            triangles[:, 0]
+        ]
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    count = int(region.max()) + 1
+    region_area = np.bincount(region, weights=area, minlength=count)
+    centroid = (a + b + c) / 3.0
+    centre = np.stack(
+        [np.bincount(region, weights=area * centroid[:, k], minlength=count) for k in range(3)], 1
+    )
+    centre /= np.maximum(region_area, 1e-300)[:, None]
+    found = []
+    for r in np.flatnonzero(region_area >= min_area_mm2):
+        mine = region == r
+        # Second moments of the triangles about the centre: int x x^T dA =
+        # A / 12 (a a^T + b b^T + c c^T + s s^T), s = a + b + c (uniform triangle).
+        pa, pb, pc = a[mine] - centre[r], b[mine] - centre[r], c[mine] - centre[r]
+        s = pa + pb + pc
+        moments = sum(np.einsum("i,ij,ik->jk", area[mine], u, u) for u in (pa, pb, pc, s)) / 12.0
+        eigen = np.clip(np.linalg.eigvalsh(moments / region_area[r]), 0.0, None)
+        found.append(
+            (
+                region_area[r],
+                centre[r].copy(),
+                4.0 * np.sqrt(eigen[1]),
+                2.0 * np.sqrt(region_area[r] / np.pi),
+                4.0 * np.sqrt(eigen[2]),
+            )
+        )
+    found.sort(key=lambda item: -item[0])
+    return [
+        VesselContact(
+            vessel=name,
+            index=index,
+            centre_mm=centre_mm,
+            area_mm2=float(area_mm2),
+            calibre_mm=float(calibre),
+            equivalent_diameter_mm=float(equivalent),
+            length_mm=float(length),
+        )
+        for index, (area_mm2, centre_mm, calibre, equivalent, length) in enumerate(found)
+    ]
+
+
+def contact_counts(contacts) -> dict[str, int]:
+    """Number of contacts per vessel name."""
+    counts: dict[str, int] = {}
+    for contact in contacts:
+        counts[contact.vessel] = counts.get(contact.vessel, 0) + 1
+    return counts
+
+
+def _edge_keys(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Undirected edges as integer keys ``low * base + high``: unique keys and their counts."""
+    pairs = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    base = int(pairs.max()) + 1
+    keys, counts = np.unique(pairs[:, 0] * base + pairs[:, 1], return_counts=True)
+    return keys, counts, base
+
+
+def _triangle_areas(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, float]:
+    """Area of each triangle, and the longest edge of the mesh."""
+    # Coordinate by coordinate: much faster than gathering (m, 3, 3) corner arrays.
+    x, y, z = (np.ascontiguousarray(points[:, k]) for k in range(3))
+    i, j, k = (np.ascontiguousarray(triangles[:, c]) for c in range(3))
+    ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
+    vx, vy, vz = x[k] - x[i], y[k] - y[i], z[k] - z[i]
+    wx, wy, wz = vx - ux, vy - uy, vz - uz
+    area = 0.5 * np.sqrt((uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2)
+    squared = np.maximum(
+        np.maximum(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz), wx * wx + wy * wy + wz * wz
+    )
+    return area, float(np.sqrt(squared.max())) * (1 + 1e-9) if len(squared) else 0.0
