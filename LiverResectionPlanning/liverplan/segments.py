@@ -166,7 +166,10 @@ def vascular_territories(liver_label: sitk.Image, branches, *, workers: int = 1)
     if len(zyx) == 0:
         raise InputError("the liver label image has no parenchyma voxel (value >= 1)")
     centres = index_to_physical(liver_label, zyx[:, ::-1].astype(np.float64))
-    _, nearest = cKDTree(points).query(centres, k=1, workers=workers)
+    # Sliding-midpoint splits suit points clustered along vessels: half the query time of
+    # the median-split tree on a real portal tree (benchmarks/bench_segments.py).
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    _, nearest = tree.query(centres, k=1, workers=workers)
     territory = np.asarray(values, dtype=np.uint8)[owner[nearest]]
     array = np.zeros(liver.shape, dtype=np.uint8)
     array[tuple(zyx.T)] = territory
