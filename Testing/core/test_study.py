@@ -10,9 +10,10 @@ import sys
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from liverplan import InputError, study
 from liverplan.stattests import paired_t_test, signed_rank_test
-from scipy import stats
 
 
 def _long_rows(first, second, *, metric="resected_ml", methods=("AR", "PSR")):
