@@ -107,7 +107,11 @@ def plan_case(case_dir, out_root, *, spacing_mm=None) -> dict[str, Any]:
         write_plan_outputs(plan, case, out_dir, report=True, render=False)
         rows = plan_rows(case.name, "PSR", plan.volumetry, plan.margins)
         if (case_dir / BRANCHES_FILE).is_file():
-            rows += _anatomical_rows(case, case_dir, out_dir, keywords.get("spacing_mm"))
+            try:
+                rows += _anatomical_rows(case, case_dir, out_dir, keywords.get("spacing_mm"))
+            except InvalidPlanError as exc:
+                # No anatomical plan exists (e.g. tumours in every territory): the PSR plan stands.
+                record["ar_error"] = str(exc)
         record.update(status="done", rows=rows, summary=plan.summary())
         write_text(out_dir / STATUS_FILE, json.dumps(record, indent=1, default=str))
     except InvalidPlanError as exc:
