@@ -30,9 +30,9 @@ from .errors import InputError, LiverPlanError
 __all__ = [
     "VIEWS",
     "DISTANCE_ARRAY",
-    "MARGIN_COLOURS",
     "opengl_available",
     "opengl_backend",
+    "margin_colours",
     "margin_colour_function",
     "render_views",
 ]
@@ -53,13 +53,6 @@ VIEWS = {
     "inferior": ((0.0, 0.0, -1.0), (0.0, -1.0, 0.0)),
     "left": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
     "right": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
-}
-
-#: Margin map colours (RGB in [0, 1]): below the threshold, in the uncertainty band, above.
-MARGIN_COLOURS = {
-    "below": (0.86, 0.08, 0.08),
-    "band": (1.0, 0.86, 0.0),
-    "above": (0.1, 0.72, 0.18),
 }
 
 # Hues chosen away from the margin map's red, yellow and green, so the map reads at a glance.
@@ -169,39 +162,61 @@ def _new_window(backend: str) -> vtk.vtkRenderWindow:
     return vtk.vtkRenderWindow() if backend == "default" or window_class is None else window_class()
 
 
+def margin_colours(threshold_mm: float, uncertainty_mm: float = 5.0) -> dict[str, tuple[float, float, float]]:
+    """RGB of each band of the margin map: "inside" a tumour, "below" the margin, in the
+    uncertainty "band", "above" it; those of :func:`liverplan.margins.risk_colours`, the
+    colours Slicer shows."""
+    from .margins import risk_colours
+
+    if not (np.isfinite(threshold_mm) and threshold_mm >= 0):
+        raise InputError(f"the margin threshold must be a non-negative number of mm, got {threshold_mm}")
+    if not (np.isfinite(uncertainty_mm) and uncertainty_mm >= 0):
+        raise InputError(f"the uncertainty band must be a non-negative number of mm, got {uncertainty_mm}")
+    function = risk_colours(threshold_mm=threshold_mm, uncertainty_mm=uncertainty_mm)
+    samples = {
+        "inside": -1.0,
+        "below": 0.5 * threshold_mm,
+        "band": threshold_mm + 0.5 * uncertainty_mm,
+        "above": threshold_mm + uncertainty_mm + 1.0,
+    }
+    return {band: tuple(function.GetColor(value)) for band, value in samples.items()}
+
+
 def margin_colour_function(
     threshold_mm: float, uncertainty_mm: float = 5.0
 ) -> tuple[vtk.vtkColorTransferFunction, tuple[float, float]]:
     """Step colour map of the distance to the tumour, and the scalar range to map over.
 
+    Steps at 0 (inside a tumour below), ``threshold`` and ``threshold + uncertainty``, in the
+    colours of :func:`margin_colours`. The function spans only a few times the band: the
+    mapper samples it into a colour texture over its range, and a range of +-1e6 mm would
+    leave one texel for the whole surface.
+
     Parameters
     ----------
     threshold_mm : float
-        Safety margin: distances below it (and negative ones, inside a tumour) are red.
+        Safety margin, mm.
     uncertainty_mm : float
-        Width of the yellow band ``[threshold, threshold + uncertainty)``; green beyond.
+        Width of the yellow band, mm.
 
     Returns
     -------
-    (vtkColorTransferFunction, (low, high)) : clamped steps; the range keeps the steps sharp
-    when the mapper samples the function into its colour texture.
+    (vtkColorTransferFunction, (low, high)) : the steps, clamped outside ``[low, high]``.
     """
-    if not (np.isfinite(threshold_mm) and threshold_mm >= 0):
-        raise InputError(f"the margin threshold must be a non-negative number of mm, got {threshold_mm}")
-    if not (np.isfinite(uncertainty_mm) and uncertainty_mm >= 0):
-        raise InputError(f"the uncertainty band must be a non-negative number of mm, got {uncertainty_mm}")
+    colours = margin_colours(threshold_mm, uncertainty_mm)
     band_end = threshold_mm + uncertainty_mm
     high = max(2.0 * band_end, 1.0)
     low = -0.25 * high
     step = 1e-6 * high
     function = vtk.vtkColorTransferFunction()
-    function.AddRGBPoint(low, *MARGIN_COLOURS["below"])
-    function.AddRGBPoint(threshold_mm - step, *MARGIN_COLOURS["below"])
+    nodes = [(low, "inside"), (-step, "inside")]
+    if threshold_mm > 0:
+        nodes += [(0.0, "below"), (threshold_mm - step, "below")]
     if uncertainty_mm > 0:
-        function.AddRGBPoint(threshold_mm, *MARGIN_COLOURS["band"])
-        function.AddRGBPoint(band_end - step, *MARGIN_COLOURS["band"])
-    function.AddRGBPoint(band_end, *MARGIN_COLOURS["above"])
-    function.AddRGBPoint(high, *MARGIN_COLOURS["above"])
+        nodes += [(threshold_mm, "band"), (band_end - step, "band")]
+    nodes += [(band_end, "above"), (high, "above")]
+    for value, band in nodes:
+        function.AddRGBPoint(value, *colours[band])
     function.ClampingOn()
     return function, (low, high)
 
@@ -227,7 +242,7 @@ def _surface_with_distances(plan, case: Case) -> vtk.vtkPolyData | None:
 
     if mesh is None:
         mesh = plan.surface.mesh(resolution=plan.parameters.mesh_resolution)
-    return margin_map(mesh, case.tumours)
+    return margin_map(mesh, case.tumours, threshold_mm=float(plan.parameters.margin_threshold_mm))
 
 
 def _resected_side(

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import LiverPlanError
-from .render import MARGIN_COLOURS, VIEWS, opengl_available, opengl_backend, render_views
+from .render import VIEWS, margin_colours, opengl_available, opengl_backend, render_views
 
 __all__ = [
     "REMNANT_THRESHOLDS_PERCENT",
@@ -179,12 +179,18 @@ def _tumour_number(margin: dict, index: int) -> int:
     return stored + 1 if isinstance(stored, int) and not isinstance(stored, bool) else index + 1
 
 
+def _cut_cell(margin: dict) -> str:
+    depth = margin.get("penetration_mm")
+    inside = f" (surface up to {float(depth):.1f} mm inside it)" if depth else ""
+    return f'<td class="bad">CUTS THROUGH THE TUMOUR: no margin{_e(inside)}</td>'
+
+
 def _margins_section(margins: list[dict], threshold_mm: float) -> str:
     if not margins:
         return "<p>No safety margin (no tumour, or the plan has not been evaluated).</p>"
     head = (
         "<tr><th>Tumour</th><th>Safety margin</th><th>Surface through the tumour</th>"
-        f"<th>Surface closer than {threshold_mm:g} mm</th></tr>"
+        f"<th>Surface area closer than {threshold_mm:g} mm</th></tr>"
     )
     rows = []
     for index, margin in enumerate(margins):
@@ -201,46 +207,61 @@ def _margins_section(margins: list[dict], threshold_mm: float) -> str:
                 unit=" mm",
                 css="num bad" if (cuts or below) else "num",
             ),
-            '<td class="bad">CUTS THROUGH THE TUMOUR: no margin</td>' if cuts else "<td>no</td>",
+            _cut_cell(margin) if cuts else "<td>no</td>",
             _number(fraction, 1, key=f"margins.{index}.fraction_below_threshold", unit=" %", scale=100.0),
         ]
         rows.append(f'<tr class="{"cut" if cuts else ""}">{"".join(cells)}</tr>')
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _scalar(value: Any) -> bool:
-    return value is None or isinstance(value, (str, int, float, bool))
-
-
-def _contacts_section(contacts: list[dict]) -> str:
-    if not contacts:
-        return "<p>The resection surface touches no vessel (or the case has no vessels).</p>"
-    preferred = (
-        "vessel",
-        "name",
-        "count",
-        "n_contacts",
-        "calibre_mm",
-        "max_calibre_mm",
-        "min_calibre_mm",
-        "mean_calibre_mm",
-    )
-    keys: list[str] = [k for k in preferred if any(k in c for c in contacts)]
-    for contact in contacts:
-        keys += [k for k, v in contact.items() if k not in keys and _scalar(v)]
-    head = "".join(f"<th>{_e(k.replace('_', ' '))}</th>" for k in keys)
+def _contacts_section(contacts: list[dict], vessel_names: Sequence[str]) -> str:
+    """Per vessel: number of crossings and the largest calibre; then every crossing."""
+    if not contacts and not vessel_names:
+        return "<p>The case has no vessels: no contacts to report.</p>"
+    names = list(dict.fromkeys([*vessel_names, *(c.get("vessel", "?") for c in contacts)]))
     rows = []
+    for name in names:
+        mine = [c for c in contacts if c.get("vessel") == name]
+        calibres = [float(c["calibre_mm"]) for c in mine if c.get("calibre_mm") is not None]
+        largest = (
+            _number(max(calibres), 1, key=f"vessel_contacts.largest_calibre_mm.{name}", unit=" mm")
+            if calibres
+            else "<td>-</td>"
+        )
+        rows.append(
+            f"<tr><th>{_e(name)}</th>{_number(len(mine), 0, key=f'vessel_contacts.count.{name}')}{largest}</tr>"
+        )
+    table = (
+        "<table><tr><th>Vessel</th><th>Crossings</th><th>Largest calibre divided</th></tr>"
+        + "".join(rows)
+        + "</table>"
+    )
+    if not contacts:
+        return table + "<p>The resection surface crosses no vessel.</p>"
+    detail = []
     for index, contact in enumerate(contacts):
-        cells = []
-        for key in keys:
-            value = contact.get(key)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                cells.append(f"<td>{_e('' if value is None else value)}</td>")
-            else:
-                digits = 0 if isinstance(value, int) else (1 if key.endswith("_mm") else 3)
-                cells.append(_number(value, digits, key=f"vessel_contacts.{index}.{key}"))
-        rows.append(f"<tr>{''.join(cells)}</tr>")
-    return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+        centre = contact.get("centre_mm")
+        centre_text = ", ".join(f"{float(v):.1f}" for v in centre) if isinstance(centre, list) else ""
+        detail.append(
+            f"<tr><td>{_e(contact.get('vessel', '?'))}</td>"
+            + _number(contact.get("calibre_mm"), 1, key=f"vessel_contacts.{index}.calibre_mm", unit=" mm")
+            + _number(
+                contact.get("equivalent_diameter_mm"),
+                1,
+                key=f"vessel_contacts.{index}.equivalent_diameter_mm",
+                unit=" mm",
+            )
+            + _number(contact.get("area_mm2"), 1, key=f"vessel_contacts.{index}.area_mm2", unit=" mm²")
+            + _number(contact.get("length_mm"), 1, key=f"vessel_contacts.{index}.length_mm", unit=" mm")
+            + f"<td>({_e(centre_text)})</td></tr>"
+        )
+    return (
+        table
+        + "<table><tr><th>Vessel</th><th>Calibre</th><th>Equivalent diameter</th><th>Cross-section</th>"
+        + "<th>Length of the cut</th><th>Centre (LPS, mm)</th></tr>"
+        + "".join(detail)
+        + "</table>"
+    )
 
 
 def _key_value_table(items: dict, *, digits: int | None = None, unit: str = "") -> str:
@@ -282,15 +303,16 @@ def _views_section(plan, case, *, render: bool, views, size, uncertainty_mm: flo
     except LiverPlanError as exc:
         log.warning("rendering failed: %s", exc)
         return f'<div class="note" id="no-images">No 3D views: {_e(exc)}</div>'
-    colours = MARGIN_COLOURS
+    colours = margin_colours(threshold, uncertainty_mm)
     legend = (
         "<p>Resection surface coloured by distance to the nearest tumour:"
+        f'<span class="swatch" style="background:{_hex(colours["inside"])}"></span>inside a tumour'
         f'<span class="swatch" style="background:{_hex(colours["below"])}"></span>below {threshold:g} mm'
         f'<span class="swatch" style="background:{_hex(colours["band"])}"></span>'
         f"{threshold:g} to {threshold + uncertainty_mm:g} mm"
         f'<span class="swatch" style="background:{_hex(colours["above"])}"></span>'
         f"{threshold + uncertainty_mm:g} mm or more. Liver translucent, its resected part in blue-green; "
-        "tumours purple; vessels blue; the contour black.</p>"
+        "tumours purple; portal vein light blue, hepatic veins dark blue; the contour black.</p>"
     )
     figures = []
     for name, png in images.items():
@@ -359,7 +381,7 @@ def report_html(
         f"<h2>Safety margins (threshold {threshold:g} mm)</h2>",
         _margins_section(summary["margins"], threshold),
         "<h2>Vessel contacts</h2>",
-        _contacts_section(summary["vessel_contacts"]),
+        _contacts_section(summary["vessel_contacts"], list(case.vessels) if case is not None else []),
         "<h2>3D views</h2>",
         _views_section(plan, case, render=render, views=views, size=size, uncertainty_mm=uncertainty_mm),
         "<h2>Plan parameters</h2>",
