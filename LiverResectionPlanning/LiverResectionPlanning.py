@@ -108,7 +108,7 @@ class LiverResectionPlanningParameterNode:
     volumetryLabelmap: vtkMRMLLabelMapVolumeNode
     voxelSizeMm: Annotated[float, WithinRange(0.3, 3.0)] = 1.0
     marginThresholdMm: Annotated[float, WithinRange(0.0, 30.0)] = 10.0
-    marginUncertaintyMm: Annotated[float, WithinRange(0.0, 10.0)] = 2.0
+    marginUncertaintyMm: Annotated[float, WithinRange(0.0, 10.0)] = 5.0
     plan: vtkMRMLTextNode
 
 
@@ -352,11 +352,8 @@ class LiverResectionPlanningLogic(ScriptedLoadableModuleLogic):
         from liverplan.phantom import ellipsoid_case
 
         nodes = self.sceneLogic.add_case(ellipsoid_case(resolution=128), name="Phantom")
-        parameters.liver, parameters.tumours, parameters.vessels = (
-            nodes["liver"],
-            nodes["tumours"],
-            nodes["vessels"],
-        )
+        parameters.liver, parameters.tumours = nodes["liver"], nodes["tumours"]
+        parameters.vessels, parameters.volumetryLabelmap = nodes["vessels"], nodes["labelmap"]
         return nodes
 
     def case(self, parameters):
@@ -463,11 +460,13 @@ class LiverResectionPlanningTest(ScriptedLoadableModuleTest):
 
         self.delayDisplay("Planning on the phantom")
         logic = LiverResectionPlanningLogic()
-        case = liverplan.phantom.ellipsoid_case(resolution=96, vessels=False)
+        case = liverplan.phantom.ellipsoid_case(
+            (60.0, 45.0, 40.0), (((22.0, -8.0, 6.0), 9.0),), spacing_mm=1.5, resolution=128, vessels=False
+        )
         nodes = logic.sceneLogic.add_case(case, name="Phantom")
         line = logic.sceneLogic.place_reference_points(case)
-        options = {"mesh_resolution": (80, 80), "spacing_mm": 1.5}
-        planNodes = logic.sceneLogic.create_plan(nodes, reference_line=line, **options)
+        options = {"mesh_resolution": (80, 80)}
+        planNodes = logic.sceneLogic.create_plan(nodes, reference_line=line, **options)  # phantom labelmap
         rows = table_rows(planNodes.results_table)
         internal, external = line_endpoints(line)
         direct = liverplan.plan_resection(case, p_internal=internal, p_external=external, **options)

@@ -453,7 +453,6 @@ def fill_table(table_node, rows) -> None:
     for array in (quantity, value, unit):
         table.AddColumn(array)
     table_node.SetAndObserveTable(table)
-    table_node.SetUseColumnNameAsColumnHeader(True)
 
 
 def table_rows(table_node) -> dict[str, float]:

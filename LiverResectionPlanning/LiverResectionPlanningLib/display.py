@@ -16,6 +16,7 @@ import vtk
 
 from liverplan.errors import InputError
 from liverplan.geometry import polydata_from_arrays
+from liverplan.margins import DISTANCE_ARRAY, risk_colours
 
 from . import adapters
 
@@ -40,12 +41,10 @@ OUTPUT_CLASSES = {
     "controlPolygon": ("vtkMRMLModelNode", "control polygon"),
     "resultsTable": ("vtkMRMLTableNode", "results"),
     "resultSegmentation": ("vtkMRMLSegmentationNode", "volumes"),
-    "marginColors": ("vtkMRMLColorTableNode", "margin colours"),
+    "marginColors": ("vtkMRMLProceduralColorNode", "margin colours"),
 }
-#: Point array of the surface mesh holding the distance to the nearest tumour (mm).
-MARGIN_ARRAY = "DistanceToTumour_mm"
-_COLOURS = {"below": (0.9, 0.1, 0.1), "band": (1.0, 0.85, 0.0), "safe": (0.2, 0.75, 0.3)}
-_COLOUR_STEP_MM = 0.1
+#: Point array of the surface mesh holding the signed distance to the nearest tumour (mm).
+MARGIN_ARRAY = DISTANCE_ARRAY
 
 
 @dataclass(frozen=True)
@@ -69,7 +68,7 @@ def output_nodes(scene, plan_node) -> PlanNodes:
         node = plan_node.GetNodeReference(role)
         if node is None:
             node = scene.AddNewNodeByClass(class_name, f"{plan_node.GetName()} {suffix}")
-            if role != "marginColors":
+            if node.IsA("vtkMRMLDisplayableNode"):
                 node.CreateDefaultDisplayNodes()
                 _style(role, node.GetDisplayNode())
             plan_node.SetNodeReferenceID(role, node.GetID())
@@ -99,7 +98,7 @@ def show_margin_map(nodes: PlanNodes, mesh_lps, threshold_mm: float, uncertainty
         display.SetActiveScalarName(MARGIN_ARRAY)
         display.SetAndObserveColorNodeID(nodes.margin_colors.GetID())
         display.SetScalarRangeFlag(slicer.vtkMRMLDisplayNode.UseManualScalarRange)
-        display.SetScalarRange(0.0, top)
+        display.SetScalarRange(-1.0, top)
 
 
 def show_control_net(nodes: PlanNodes, net_lps) -> None:
@@ -121,33 +120,28 @@ def show_results(nodes: PlanNodes, plan) -> None:
         ("Resected", volumetry.resected_mask, (0.9, 0.3, 0.3)),
         ("Remnant", volumetry.remnant_mask, (0.4, 0.7, 0.9)),
     ):
-        segmentation.GetSegmentation().RemoveSegment(segment_id)
+        if segmentation.GetSegmentation().GetSegment(segment_id) is not None:
+            segmentation.GetSegmentation().RemoveSegment(segment_id)
         segmentation.AddSegmentFromBinaryLabelmapRepresentation(
             adapters.oriented_image_from_mask(mask), segment_id, colour, segment_id
         )
 
 
 def margin_color_table(node, threshold_mm: float, uncertainty_mm: float) -> float:
-    """Fill a colour table node for the margin map; returns the top of its scalar range.
+    """Set a procedural colour node to the margin map's colours; returns a display range top.
 
-    Colours by distance to the tumour d (mm): red for d < threshold, yellow for
-    threshold <= d < threshold + uncertainty (margins that segmentation or registration
-    errors of that size could make insufficient), green beyond. Bins are 0.1 mm wide from
-    0, so thresholds on the 0.1 mm grid fall on a bin edge; larger d take the last colour.
+    The colours are :func:`liverplan.margins.risk_colours` (steps, by signed distance d to
+    the nearest tumour in mm): dark red inside a tumour (d < 0), red below the margin
+    (d < threshold), yellow in the uncertainty band (threshold <= d < threshold +
+    uncertainty: margins that segmentation or registration errors of that size could
+    make insufficient), green beyond. The steps map absolute distances, whatever the
+    display range.
     """
     threshold, band = float(threshold_mm), float(uncertainty_mm)
     if threshold < 0 or band < 0:
         raise InputError("the margin threshold and uncertainty must not be negative")
-    count = int(round((threshold + band + max(band, 2.0)) / _COLOUR_STEP_MM))
-    node.SetTypeToUser()
-    node.SetNumberOfColors(count)
-    for index in range(count):
-        centre = (index + 0.5) * _COLOUR_STEP_MM
-        key = "below" if centre < threshold else "band" if centre < threshold + band else "safe"
-        node.SetColor(index, key, *_COLOURS[key], 1.0)
-    top = count * _COLOUR_STEP_MM
-    node.GetLookupTable().SetRange(0.0, top)
-    return top
+    node.SetAndObserveColorTransferFunction(risk_colours(threshold_mm=threshold, uncertainty_mm=band))
+    return threshold + 2.0 * max(band, 1.0)
 
 
 def control_polygon(net) -> vtk.vtkPolyData:

@@ -81,7 +81,8 @@ class ResectionPlanningSceneLogic:
 
         The liver becomes a model, the tumours one model (each separate part one tumour),
         the vessels a segmentation with one segment per vessel: the node kinds surgeons
-        usually bring. Returns ``{"liver": node, "tumours": node, "vessels": node or None}``.
+        usually bring; a case's labelmap becomes a labelmap volume. Returns
+        ``{"liver": node, "tumours": node, "vessels": node or None, "labelmap": node or None}``.
         """
         prefix = name or case.name
         liver = self._new_model(f"{prefix} liver", case.liver, (0.85, 0.55, 0.45), opacity=0.35)
@@ -101,7 +102,12 @@ class ResectionPlanningSceneLogic:
                 vessels.AddSegmentFromClosedSurfaceRepresentation(
                     adapters.ras_polydata(mesh), vessel, (0.3, 0.45, 0.9), vessel
                 )
-        return {"liver": liver, "tumours": tumours, "vessels": vessels}
+        labelmap = None
+        if case.liver_label is not None:
+            labelmap = self.scene.AddNewNodeByClass("vtkMRMLLabelMapVolumeNode", f"{prefix} labelmap")
+            adapters.update_volume_node_from_image(labelmap, case.liver_label)
+            labelmap.CreateDefaultDisplayNodes()
+        return {"liver": liver, "tumours": tumours, "vessels": vessels, "labelmap": labelmap}
 
     def _new_model(self, name: str, polydata_lps, colour, *, opacity: float = 1.0):
         node = self.scene.AddNewNodeByClass("vtkMRMLModelNode", name)
@@ -208,7 +214,7 @@ class ResectionPlanningSceneLogic:
         reference_line=None,
         closed_curve=None,
         labelmap=None,
-        margin_uncertainty_mm: float = 2.0,
+        margin_uncertainty_mm: float = 5.0,
         name: str = "Resection",
         progress=None,
         **parameters,
@@ -224,6 +230,9 @@ class ResectionPlanningSceneLogic:
             P_I then P_E, for ``method="sphere"``.
         closed_curve : vtkMRMLMarkupsClosedCurveNode
             The curve drawn on the liver, for ``method="curve"``.
+        labelmap : vtkMRMLLabelMapVolumeNode, optional
+            Volumetry reference (default ``inputs["labelmap"]``); without one the liver
+            mesh is voxelised at ``spacing_mm``.
         **parameters
             Keyword options of :func:`liverplan.plan_resection` (surface, degree, grid,
             power, contour_points, spacing_mm, margin_threshold_mm, ...).
@@ -233,6 +242,8 @@ class ResectionPlanningSceneLogic:
             raise InputError("choose or place the reference points (a line: P_I first, then P_E)")
         if method == "curve" and closed_curve is None:
             raise InputError("choose the closed curve drawn on the liver")
+        if labelmap is None:
+            labelmap = inputs.get("labelmap")
         plan_node = self.scene.AddNewNodeByClass("vtkMRMLTextNode", self.scene.GenerateUniqueName(name))
         plan_node.SetAttribute(ROLE_ATTRIBUTE, PLAN_ROLE)
         self._store_inputs(plan_node, inputs, reference_line, closed_curve, labelmap)
@@ -446,14 +457,16 @@ class ResectionPlanningSceneLogic:
         return display.output_nodes(self.scene, node)
 
     def plans_in_scene(self) -> list[PlanNodes]:
-        """Every plan stored in the scene (e.g. after loading a saved scene), observed again."""
+        """Every plan stored in the scene (e.g. after loading a saved scene): its results
+        table is rewritten from the plan and its edits are observed again."""
         found = []
         nodes = self.scene.GetNodesByClass("vtkMRMLTextNode")
         for index in range(nodes.GetNumberOfItems()):
             node = nodes.GetItemAsObject(index)
             if node.GetAttribute(ROLE_ATTRIBUTE) == PLAN_ROLE:
                 plan_nodes = self.nodes_of(node)
-                self.plan_of(plan_nodes)
+                # The table file keeps 6 digits; the plan JSON keeps them all.
+                display.show_results(plan_nodes, self.plan_of(plan_nodes))
                 self._observe(plan_nodes)
                 found.append(plan_nodes)
         return found
@@ -471,7 +484,7 @@ class ResectionPlanningSceneLogic:
         reference_line=None,
         closed_curve=None,
         labelmap=None,
-        margin_uncertainty_mm: float = 2.0,
+        margin_uncertainty_mm: float = 5.0,
         evaluate: bool = True,
     ) -> PlanNodes:
         """Load a plan file for the given input nodes and show it (re-evaluated on them)."""
