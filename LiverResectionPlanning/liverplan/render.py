@@ -333,8 +333,6 @@ def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtk.v
     # Interpolating distances (not colours) keeps the band edges where they belong.
     mapper.InterpolateScalarsBeforeMappingOn()
     mapper.ScalarVisibilityOn()
-    # The surface is also a face of the highlighted resected part: draw it in front.
-    mapper.SetResolveCoincidentTopologyToPolygonOffset()
     actor = vtk.vtkActor()
     actor.SetMapper(mapper)
     actor.GetProperty().SetAmbient(0.25)
@@ -468,15 +466,14 @@ def _facing_surface(surface, case: Case) -> tuple[np.ndarray, np.ndarray]:
     """
     from .geometry import centre_of_mass, points_of, triangles_of
 
+    anterior = tuple(np.array(v) for v in VIEWS["anterior"])
     if surface is None or not surface.GetNumberOfCells():
-        return np.array(VIEWS["anterior"][0]), np.array(VIEWS["anterior"][1])
+        return anterior
     points = points_of(surface)
-    triangles = triangles_of(surface)
-    corners = points[triangles]
-    areas_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    normal = areas_normals.sum(axis=0)
+    corners = points[triangles_of(surface)]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]).sum(axis=0)
     if np.linalg.norm(normal) < 1e-12:
-        return np.array(VIEWS["anterior"][0]), np.array(VIEWS["anterior"][1])
+        return anterior
     normal /= np.linalg.norm(normal)
     if case.tumours:
         tumour = np.mean([centre_of_mass(t) for t in case.tumours], axis=0)

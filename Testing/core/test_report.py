@@ -307,12 +307,16 @@ def test_renders_show_every_band_of_the_margin_map(plan, case, gl):
     assert hue_fraction(green, "below") < 1e-4 and hue_fraction(green, "band") < 1e-4
 
 
-def test_resected_part_is_highlighted(plan, case, gl):
-    pixels = decode_png(render.render_views(plan, case, views=("anterior",), size=(320, 240))["anterior"])
+def highlighted_fraction(pixels: np.ndarray) -> float:
+    """Fraction of pixels of the resected part's hue."""
     hsv = mcolors.rgb_to_hsv(pixels)
     resected_hue = mcolors.rgb_to_hsv(np.array(render._RESECTED_RGB))[0]
-    highlighted = (np.abs(hsv[..., 0] - resected_hue) < 0.04) & (hsv[..., 1] > 0.15)
-    assert highlighted.mean() > 0.005
+    return float(np.mean((np.abs(hsv[..., 0] - resected_hue) < 0.04) & (hsv[..., 1] > 0.15)))
+
+
+def test_resected_part_is_highlighted(plan, case, gl):
+    pixels = decode_png(render.render_views(plan, case, views=("anterior",), size=(320, 240))["anterior"])
+    assert highlighted_fraction(pixels) > 0.005
 
 
 def test_loaded_plan_renders_from_its_surface(plan, case, gl, tmp_path):
@@ -329,8 +333,25 @@ def test_loaded_plan_renders_from_its_surface(plan, case, gl, tmp_path):
     assert len(sources) == 2
     pixels = [decode_png(base64.b64decode(source.split(",", 1)[1])) for source in sources]
     assert min(p.std() for p in pixels) > 0.05
+    # No masks in a loaded plan: the resected side is found from the surface and the tumours.
+    assert highlighted_fraction(pixels[1]) > 0.005
     # Meshed again and mapped again: the margin map is there, with the plan's own colours.
     for band in ("below", "band", "above"):
         share = np.mean(banded(distances(plan), plan.parameters.margin_threshold_mm) == band)
         if share > 0.1:
             assert hue_fraction(pixels[0], band) > 0.01, band
+
+
+def test_resected_side_from_masks_and_from_the_surface_agree(plan, case):
+    from liverplan.geometry import centre_of_mass, points_of
+
+    points = points_of(case.liver)
+    from_masks = render._resected_side(plan, case, points, plan.surface_mesh) > 0
+    without_masks = dataclasses.replace(plan, volumetry=None)
+    from_surface = render._resected_side(without_masks, case, points, plan.surface_mesh) > 0
+    assert 0.05 < from_masks.mean() < 0.95
+    assert np.mean(from_masks == from_surface) > 0.97
+    # The tumour's side is the resected side.
+    centre = centre_of_mass(case.tumours[0])[None]
+    assert render._resected_side(plan, case, centre, plan.surface_mesh)[0] > 0
+    assert render._resected_side(without_masks, case, centre, plan.surface_mesh)[0] > 0
