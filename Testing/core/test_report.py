@@ -355,3 +355,12 @@ def test_resected_side_from_masks_and_from_the_surface_agree(plan, case):
     centre = centre_of_mass(case.tumours[0])[None]
     assert render._resected_side(plan, case, centre, plan.surface_mesh)[0] > 0
     assert render._resected_side(without_masks, case, centre, plan.surface_mesh)[0] > 0
+
+
+def test_report_of_an_edited_plan_says_it_needs_evaluating(plan):
+    control = plan.surface.control_points
+    edited = plan.with_control_point(0, 0, control[0, 0] + 1.0)
+    page = parse(report.report_html(edited, None))
+    text = " ".join(page.text)
+    assert "has not been evaluated" in text and "without the case" in text
+    assert not [key for key in page.cells if key.startswith(("volumes.", "margins."))]
