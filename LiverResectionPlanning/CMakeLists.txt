@@ -18,6 +18,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/errors.py
   liverplan/filling.py
   liverplan/geometry.py
+  liverplan/grids.py
   liverplan/io.py
   liverplan/margins.py
   liverplan/phantom.py

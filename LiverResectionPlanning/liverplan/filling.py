@@ -4,10 +4,17 @@ The closed contour (typically the EFA-smoothed, equidistant resampling of the sp
 cut) is split into four consecutive arcs, each interpolated by a cubic B-spline
 (chord-length parameters, de Boor's knot averaging), and the interior is filled by
 Coons' bilinearly blended transfinite interpolation of those four boundary curves.
-The grid feeds the tensor-product fit of :mod:`liverplan.surface`::
+On strongly non-convex contours (real liver cuts often have a deep notch) a Coons patch
+folds over itself; such grids are untangled by elliptic (Winslow) smoothing with the
+boundary held fixed. The grid feeds the tensor-product fit of :mod:`liverplan.surface`::
 
     grid = fill_contour(contour, shape=(50, 50))
     surface = liverplan.surface.fit_bezier(grid)     # uses grid.u, grid.v
+
+Both steps work in a chart of the contour: its mean plane (coordinates x, y and the
+height h above the plane; an affine frame, so Coons in the chart is Coons in 3D) or,
+with ``conform=Sphere(...)``, the stereographic projection of the sphere, so the grid
+maps back onto the sphere exactly.
 
 Orientation: the grid boundary runs through the contour in its own order (u along the
 first arc, v along the second), so the grid normal ``dG/du x dG/dv`` follows the
@@ -17,11 +24,13 @@ fixes the side later.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
+from . import grids
 from .bspline import averaging_knots, chord_length_params, int_pair
 from .errors import InputError
 from .geometry import as_points
@@ -31,6 +40,8 @@ __all__ = ["FilledGrid", "Sphere", "bspline_curve", "fill_contour", "MIN_CONTOUR
 #: Fewest distinct contour points accepted by :func:`fill_contour` (two per boundary arc
 #: plus the shared corners, and fewer cannot describe a closed 3D curve usefully).
 MIN_CONTOUR_POINTS = 8
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -89,12 +100,20 @@ class FilledGrid:
         Increasing parameters in [0, 1] along the second axis.
     corner_indices : tuple of 4 int
         Indices into the contour of the grid corners ``(0, 0), (1, 0), (1, 1), (0, 1)``.
+    untangled : bool
+        True when the Coons patch folded and was untangled by Winslow smoothing.
+    folded_cells : int
+        Cells that are not simple, positively oriented quadrilaterals in the contour's
+        chart (fewer than three positive corner Jacobians); 0 means the grid has no fold
+        and no self-intersection.
     """
 
     points: np.ndarray
     u: np.ndarray
     v: np.ndarray
     corner_indices: tuple[int, int, int, int] = (0, 0, 0, 0)
+    untangled: bool = False
+    folded_cells: int = 0
 
     def __post_init__(self):
         for name in ("points", "u", "v"):
@@ -168,25 +187,39 @@ def bspline_curve(points, *, degree: int = 3, closed: bool = False) -> BSpline:
 
 
 def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = None) -> FilledGrid:
-    """Grid spanning a closed contour: four B-spline boundary arcs and Coons filling.
+    """Grid spanning a closed contour: four B-spline boundary arcs, Coons filling, untangling.
 
-    1. Split the contour into four consecutive arcs at vertices chosen so that the arcs
-       have (as nearly as the vertices allow) equal arc length; among all such quadruples
-       (one per starting vertex) take the one whose corner quadrilateral maximises
-       ``area * min_k sin(angle_k)`` (area ``|d1 x d2| / 2`` from its diagonals, angle_k its
-       corner angles), the first in contour order on ties. This gives near-rectangular
-       patches on elongated contours and barely depends on where the contour starts.
-    2. Interpolate each arc by a cubic B-spline (:func:`bspline_curve`; a lower degree
+    1. Chart: the contour's mean plane (normal along its vector area, so the contour runs
+       counter-clockwise in the chart), or the stereographic projection of ``conform``
+       from the point opposite the contour's mean direction (contour points are first
+       projected radially onto the sphere).
+    2. Split the contour into four consecutive arcs at vertices chosen so that the arcs
+       have (as nearly as the vertices allow) equal arc length. Among the quadruples (one
+       per starting vertex) take the largest ``area * min_k sin(angle_k)`` of the corner
+       quadrilateral in the chart (area from its diagonals, angle_k its corner angles),
+       the first in contour order on ties: near-rectangular patches, barely dependent on
+       where the contour starts.
+    3. Interpolate each arc by a cubic B-spline (:func:`bspline_curve`; a lower degree
        when an arc has fewer than four points) and sample it at uniform parameters.
-    3. Coons patch (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22)::
+    4. Coons patch in the chart (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22)::
 
            G(u, v) = (1 - v) c0(u) + v c1(u) + (1 - u) d0(v) + u d1(v)
                      - [(1-u)(1-v) P00 + u (1-v) P10 + (1-u) v P01 + u v P11]
 
-       with c0 / c1 the arcs at v = 0 / 1 and d0 / d1 those at u = 0 / 1. Every grid point
-       is an affine combination of contour points, so a planar contour gives a planar grid.
-    4. ``conform``: project every grid point radially onto the sphere. On a contour that
-       lies on the sphere (the spherical cut) the boundary stays on the contour.
+       with c0 / c1 the arcs at v = 0 / 1 and d0 / d1 those at u = 0 / 1. In the plane
+       chart every grid point is an affine combination of contour points: a planar
+       contour gives a planar grid.
+    5. If a cell folds in the chart (:func:`liverplan.grids.folded_cells`), solve
+       Winslow's equations ``a x_uu - 2 b x_uv + c x_vv = 0`` with the boundary fixed
+       (:func:`liverplan.grids.untangle`: Thompson, Warsi & Mastin, *Numerical Grid
+       Generation*, 1985, ch. 6; Gauss-Seidel sweeps with nested iteration); the height
+       above the plane follows the same equations, so it becomes harmonic over the planar
+       domain. The continuous Winslow map never folds; a boundary notch narrower than the
+       grid spacing can leave folded cells, counted in ``folded_cells`` (and logged).
+       Untangling is skipped when the contour is not simple in its mean plane.
+    6. Map back: plane chart to 3D, or stereographic chart onto the sphere (every grid
+       point on it exactly; on a contour lying on the sphere the boundary stays on the
+       contour).
 
     Parameters
     ----------
@@ -197,48 +230,129 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     shape : (int, int)
         Grid size ``(n1, n2)``, each at least 2.
     conform : Sphere, optional
-        Sphere onto which the grid is projected.
+        Sphere the grid lies on (the spherical cut's sphere).
 
     Returns
     -------
     FilledGrid
         ``points`` (n1, n2, 3), uniform parameters ``u`` (n1,), ``v`` (n2,) in [0, 1]
-        (the boundary curves are sampled at those chord-length parameters), and the
-        contour indices of the corners.
+        (the boundary curves are sampled at those chord-length parameters), the contour
+        indices of the corners, whether the grid was untangled and its folded cells.
 
     Raises
     ------
     InputError
-        NaNs, fewer than 8 distinct points, a degenerate (collinear) contour, a bad shape,
-        or a sphere the grid cannot be projected onto.
+        NaNs, fewer than 8 distinct points, a degenerate (collinear, or enclosing no area)
+        contour, a bad shape, or a contour that does not bound a cap of the sphere.
     """
     points = _validate_contour(contour_points)
     n1, n2 = int_pair(shape, "shape", minimum=2)
-    corners = _split_corners(points)
+    if conform is not None and not isinstance(conform, Sphere):
+        raise InputError("conform must be a liverplan.filling.Sphere(center, radius) or None")
+    chart = _Chart.of_contour(points, conform)
+    corners = _split_corners(points, chart.forward(points)[:, :2])
     arcs = [_arc(points, corners[k], corners[(k + 1) % 4]) for k in range(4)]
-    u = np.linspace(0.0, 1.0, n1)
-    v = np.linspace(0.0, 1.0, n2)
-    c0 = _boundary(arcs[0], u)  # corner 0 -> 1, v = 0
-    d1 = _boundary(arcs[1], v)  # corner 1 -> 2, u = 1
-    c1 = _boundary(arcs[2][::-1], u)  # corner 3 -> 2, v = 1
-    d0 = _boundary(arcs[3][::-1], v)  # corner 0 -> 3, u = 0
-    p00, p10, p11, p01 = points[corners]
-    uu = u[:, None, None]
-    vv = v[None, :, None]
-    grid = (
-        (1.0 - vv) * c0[:, None]
-        + vv * c1[:, None]
-        + (1.0 - uu) * d0[None, :]
-        + uu * d1[None, :]
-        - ((1.0 - uu) * (1.0 - vv) * p00 + uu * (1.0 - vv) * p10 + (1.0 - uu) * vv * p01 + uu * vv * p11)
-    )
-    # Exact boundary: the blend reproduces it up to rounding; set it so it is bit-exact.
+    # Boundary curves c0 (v = 0, corner 0 -> 1), d1 (u = 1, 1 -> 2), c1 (v = 1, 3 -> 2), d0 (u = 0, 0 -> 3).
+    curves = [_boundary_curve(arc) for arc in (arcs[0], arcs[2][::-1], arcs[3][::-1], arcs[1])]
+
+    def boundary(grid_shape):
+        """3D boundary samples (c0, c1, d0, d1) of a grid of that shape, and their chart coordinates."""
+        samples = [
+            curve(np.linspace(0.0, 1.0, grid_shape[axis])) for curve, axis in zip(curves, (0, 0, 1, 1))
+        ]
+        if conform is not None:
+            samples = [conform.project(sample) for sample in samples]
+        return samples, [chart.forward(sample) for sample in samples]
+
+    samples, flat_boundary = boundary((n1, n2))
+    flat = grids.coons(*flat_boundary)
+    folded = grids.folded_cells(flat)
+    untangled = False
+    if folded and grids.is_simple(grids.ring(flat[..., :2])):
+        flat = grids.untangle(lambda grid_shape: boundary(grid_shape)[1], (n1, n2))
+        folded, untangled = grids.folded_cells(flat), True
+    if folded:
+        logger.warning(
+            "the filled grid has %d folded cells (of %d) at a notch of the contour narrower than the "
+            "grid spacing; a coarser grid shape or a smoother contour avoids it",
+            folded,
+            (n1 - 1) * (n2 - 1),
+        )
+    grid = chart.inverse(flat)
+    # Exact boundary: the chart round trip reproduces it up to rounding.
+    c0, c1, d0, d1 = samples
     grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
-    if conform is not None:
-        if not isinstance(conform, Sphere):
-            raise InputError("conform must be a liverplan.filling.Sphere(center, radius) or None")
-        grid = conform.project(grid)
-    return FilledGrid(grid, u, v, tuple(int(c) for c in corners))
+    return FilledGrid(
+        grid,
+        np.linspace(0.0, 1.0, n1),
+        np.linspace(0.0, 1.0, n2),
+        tuple(int(c) for c in corners),
+        untangled,
+        int(folded),
+    )
+
+
+@dataclass(frozen=True)
+class _Chart:
+    """Plane chart ``p = origin + x e1 + y e2 + h normal``, or a stereographic chart of a sphere."""
+
+    origin: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    normal: np.ndarray
+    sphere: Sphere | None = None
+
+    @classmethod
+    def of_contour(cls, points: np.ndarray, sphere: Sphere | None) -> _Chart:
+        if sphere is None:
+            origin = points.mean(axis=0)
+            centred = points - origin
+            vector_area = 0.5 * np.cross(centred, np.roll(centred, -1, axis=0)).sum(axis=0)
+            scale = np.ptp(points, axis=0).max()
+            if np.linalg.norm(vector_area) <= 1e-9 * scale**2:
+                raise InputError(
+                    "contour: it encloses no area (a figure-eight or a curve retracing itself): "
+                    "check the contour extraction"
+                )
+            axis = vector_area / np.linalg.norm(vector_area)
+            first = np.linalg.svd(centred, full_matrices=False)[2][0]
+        else:
+            origin = np.asarray(sphere.center)
+            directions = sphere.project(points) - origin
+            mean_direction = directions.sum(axis=0)
+            if np.linalg.norm(mean_direction) <= 1e-6 * len(points) * sphere.radius:
+                raise InputError(
+                    "the contour runs around the sphere (a great circle), so it bounds no definite cap: "
+                    "use conform=None or move the reference points"
+                )
+            axis = mean_direction / np.linalg.norm(mean_direction)
+            first = np.eye(3)[int(np.argmin(np.abs(axis)))]
+        e1 = first - np.dot(first, axis) * axis
+        e1 /= np.linalg.norm(e1)
+        return cls(origin, e1, np.cross(axis, e1), axis, sphere)
+
+    def forward(self, points: np.ndarray) -> np.ndarray:
+        """Chart coordinates: (..., 3) (x, y, h) in the plane chart, (..., 2) (X, Y) on the sphere."""
+        offsets = points - self.origin
+        coords = np.stack([offsets @ self.e1, offsets @ self.e2, offsets @ self.normal], axis=-1)
+        if self.sphere is None:
+            return coords
+        coords /= np.linalg.norm(offsets, axis=-1, keepdims=True)
+        denominator = 1.0 + coords[..., 2:]
+        if np.any(denominator <= 1e-9):
+            raise InputError(
+                "the contour does not bound a cap of the conform sphere: check conform=Sphere(...)"
+            )
+        return coords[..., :2] / denominator
+
+    def inverse(self, coords: np.ndarray) -> np.ndarray:
+        """3D points (..., 3) of chart coordinates."""
+        x, y = coords[..., 0:1], coords[..., 1:2]
+        if self.sphere is None:
+            return self.origin + x * self.e1 + y * self.e2 + coords[..., 2:3] * self.normal
+        rho2 = x * x + y * y
+        unit = (2.0 * x * self.e1 + 2.0 * y * self.e2 + (1.0 - rho2) * self.normal) / (1.0 + rho2)
+        return self.origin + self.sphere.radius * unit
 
 
 def _validate_contour(contour_points) -> np.ndarray:
@@ -264,8 +378,12 @@ def _validate_contour(contour_points) -> np.ndarray:
     return points
 
 
-def _split_corners(points: np.ndarray) -> np.ndarray:
-    """Four corner indices: equal arc-length arcs, largest corner quadrilateral."""
+def _split_corners(points: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """Four corner indices: equal arc-length arcs, best-shaped corner quadrilateral.
+
+    ``points`` are the 3D contour points (arc lengths), ``flat`` (m, 2) their chart
+    coordinates (shape of the domain). Every start vertex gives one candidate.
+    """
     count = len(points)
     steps = np.linalg.norm(np.diff(points, axis=0, append=points[:1]), axis=1)
     length = steps.sum()
@@ -279,13 +397,12 @@ def _split_corners(points: np.ndarray) -> np.ndarray:
     # Every arc needs two segments at least; fall back to equal vertex counts otherwise.
     bad = np.any(np.diff(np.concatenate([offsets, offsets[:, :1] + count], axis=1), axis=1) < 2, axis=1)
     offsets[bad] = np.arange(count)[bad, None] + (np.arange(4) * count) // 4
-    corners = points[offsets % count]
-    area = 0.5 * np.linalg.norm(
-        np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1]), axis=1
-    )
+    offsets %= count
+    corners = flat[offsets]
+    area = 0.5 * np.abs(_cross2(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 1]))
     to_next = np.roll(corners, -1, axis=1) - corners
     to_previous = np.roll(corners, 1, axis=1) - corners
-    sines = np.linalg.norm(np.cross(to_next, to_previous), axis=2) / (
+    sines = np.abs(_cross2(to_next, to_previous)) / (
         np.linalg.norm(to_next, axis=2) * np.linalg.norm(to_previous, axis=2)
     )
     # Area alone ties on every ellipse (all conjugate-diameter parallelograms have area
@@ -295,7 +412,11 @@ def _split_corners(points: np.ndarray) -> np.ndarray:
     # Tolerance so that symmetric contours (all starts equal up to rounding) pick the
     # first start deterministically.
     best = int(np.flatnonzero(score >= score.max() * (1.0 - 1e-9))[0])
-    return offsets[best] % count
+    return offsets[best]
+
+
+def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 def _arc(points: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -305,10 +426,15 @@ def _arc(points: np.ndarray, start: int, stop: int) -> np.ndarray:
     return points[np.arange(start, stop + 1) % len(points)]
 
 
-def _boundary(arc: np.ndarray, params: np.ndarray) -> np.ndarray:
+def _boundary_curve(arc: np.ndarray):
+    """Interpolating B-spline of an arc whose end samples are exactly the arc's end points."""
     curve = bspline_curve(arc, degree=min(3, len(arc) - 1))
-    samples = curve(params)
-    # The interpolant passes through the end points up to rounding; make the corners
-    # shared exactly by the two boundary curves that meet there.
-    samples[0], samples[-1] = arc[0], arc[-1]
-    return samples
+
+    def sample(params: np.ndarray) -> np.ndarray:
+        samples = curve(params)
+        # The interpolant passes through the end points up to rounding; make the corners
+        # shared exactly by the two boundary curves that meet there.
+        samples[0], samples[-1] = arc[0], arc[-1]
+        return samples
+
+    return sample

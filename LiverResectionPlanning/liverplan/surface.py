@@ -33,14 +33,13 @@ from .bspline import (
     evaluation_params,
     full_rank_lstsq,
     grid_and_params,
-    grid_mesh,
-    grid_normals,
     int_pair,
     separable_lstsq,
     validate_knots,
 )
 from .errors import InputError
 from .geometry import as_points
+from .grids import grid_mesh, grid_normals
 
 __all__ = [
     "BezierSurface",

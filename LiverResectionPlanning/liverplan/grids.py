@@ -1,0 +1,368 @@
+"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks, grid meshes.
+
+Shared by :mod:`liverplan.filling` (the grid spanning a contour, METHOD.md section 3) and
+:mod:`liverplan.surface` (triangle meshes of sampled surfaces). A grid is an array
+``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters ``(u_i, v_j)``; chart
+grids have k = 2 (or 3 with a height) coordinates, meshes k = 3.
+
+References: S. A. Coons, *Surfaces for computer-aided design of space forms*, MIT 1967;
+J. F. Thompson, Z. U. A. Warsi, C. W. Mastin, *Numerical Grid Generation*, 1985, ch. 6
+(elliptic grid generation, Winslow's equations).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import vtk
+from vtk.util import numpy_support
+
+from .geometry import polydata_from_arrays
+
+__all__ = [
+    "coons",
+    "ring",
+    "signed_area",
+    "folded_cells",
+    "is_simple",
+    "untangle",
+    "grid_triangles",
+    "grid_tcoords",
+    "grid_mesh",
+    "grid_normals",
+]
+
+#: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
+#: excite oscillations on badly folded grids) and the sweep limit per grid level.
+UNTANGLE_RELAXATION = 1.5
+UNTANGLE_MAX_SWEEPS = 200
+
+
+def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """Bilinearly blended Coons patch of four boundary curves sampled at uniform parameters.
+
+    ``G(u, v) = (1-v) c0(u) + v c1(u) + (1-u) d0(v) + u d1(v) - [(1-u)(1-v) P00 + u (1-v) P10
+    + (1-u) v P01 + u v P11]`` (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22).
+
+    Parameters
+    ----------
+    c0, c1 : (n1, k) float ndarrays
+        Curves at v = 0 and v = 1, from u = 0 to u = 1.
+    d0, d1 : (n2, k) float ndarrays
+        Curves at u = 0 and u = 1, from v = 0 to v = 1; their ends are the corners of c0, c1.
+
+    Returns
+    -------
+    (n1, n2, k) float64 ndarray whose boundary rows and columns are the curves exactly.
+    """
+    u = np.linspace(0.0, 1.0, len(c0))[:, None, None]
+    v = np.linspace(0.0, 1.0, len(d0))[None, :, None]
+    p00, p10, p01, p11 = c0[0], c0[-1], c1[0], c1[-1]
+    grid = (
+        (1.0 - v) * c0[:, None]
+        + v * c1[:, None]
+        + (1.0 - u) * d0[None, :]
+        + u * d1[None, :]
+        - ((1.0 - u) * (1.0 - v) * p00 + u * (1.0 - v) * p10 + (1.0 - u) * v * p01 + u * v * p11)
+    )
+    grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
+    return grid
+
+
+def ring(grid: np.ndarray) -> np.ndarray:
+    """Boundary of a grid (n1, n2, k) as a closed polyline, in contour order."""
+    return np.concatenate([grid[:-1, 0], grid[-1, :-1], grid[:0:-1, -1], grid[0, :0:-1]])
+
+
+def signed_area(polygon: np.ndarray) -> float:
+    """Shoelace area of a closed 2D polygon (m, 2): positive when counter-clockwise."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def folded_cells(flat: np.ndarray) -> int:
+    """Cells with fewer than three corner Jacobians of the boundary's orientation.
+
+    A quadrilateral with at most one non-positive corner Jacobian is simple and
+    positively oriented (at most one reflex corner); triangulating each such cell through
+    its reflex corner gives positive triangles only, so with a simple boundary the grid
+    is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
+    first two coordinates are used.
+    """
+    x, y = flat[..., 0], flat[..., 1]
+    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
+    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
+    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
+    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
+    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
+    positive = (
+        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
+        + (sign * (abx * bcy - aby * bcx) > 0)
+        + (sign * (dcx * bcy - dcy * bcx) > 0)
+        + (sign * (dcx * ady - dcy * adx) > 0)
+    )
+    return int(np.count_nonzero(positive < 3))
+
+
+def is_simple(polygon: np.ndarray) -> bool:
+    """True when no two non-adjacent edges of the closed 2D polygon intersect."""
+    start = polygon
+    end = np.roll(polygon, -1, axis=0)
+    count = len(polygon)
+    i, j = np.triu_indices(count, k=2)
+    keep = ~((i == 0) & (j == count - 1))
+    i, j = i[keep], j[keep]
+
+    def orient(a, b, c):
+        return np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    p, q, r, s = start[i], end[i], start[j], end[j]
+    crossing = (orient(p, q, r) * orient(p, q, s) < 0) & (orient(r, s, p) * orient(r, s, q) < 0)
+    return not bool(np.any(crossing))
+
+
+def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
+    """A planar grid spanning given boundary curves, untangled by Winslow's equations.
+
+    Solves ``a x_uu - 2 b x_uv + c x_vv = 0`` with ``a = |x_v|^2``, ``b = x_u . x_v``,
+    ``c = |x_u|^2`` (Thompson, Warsi & Mastin 1985, ch. 6), boundary fixed: the inverse of
+    a harmonic map onto the parameter square, which never folds on a simply connected
+    planar domain (a folded Coons patch of a non-convex contour is the usual start).
+    Gauss-Seidel needs of the order of n^2 sweeps on an n x n grid but a handful once
+    started from the interpolated coarser solution, so grids are halved down to about
+    12 x 12, solved there from a Coons patch, and each finer grid starts from the
+    bilinear interpolation of the coarser one (nested iteration).
+
+    Parameters
+    ----------
+    boundary_of : callable
+        ``boundary_of((n1, n2))`` gives the chart boundary curves (c0, c1, d0, d1) of a
+        grid of that shape (as for :func:`coons`), k >= 2 coordinates each.
+    shape : (int, int)
+        The final grid shape.
+
+    Returns
+    -------
+    (n1, n2, k) float64 ndarray
+        The least folded grid reached (see :func:`folded_cells`). The first two
+        coordinates drive the metric; further ones (a height) follow the same equations
+        and so become harmonic functions over the planar domain.
+    """
+    shapes = [tuple(shape)]
+    while min(shapes[-1]) > 12:
+        shapes.append(tuple((n + 1) // 2 for n in shapes[-1]))
+    flat = None
+    for level_shape in reversed(shapes):
+        c0, c1, d0, d1 = boundary_of(level_shape)
+        if flat is None:
+            flat = coons(c0, c1, d0, d1)
+        else:
+            flat = _refine(flat, level_shape)
+            flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = c0, c1, d0, d1
+        flat = _winslow_sweeps(flat)
+    return flat
+
+
+def _refine(flat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear interpolation (in the uniform grid parameters) of a grid onto a finer shape."""
+    matrices = []
+    for coarse, fine in zip(flat.shape[:2], shape):
+        position = np.linspace(0.0, coarse - 1.0, fine)
+        lower = np.minimum(np.floor(position).astype(int), coarse - 2)
+        weight = position - lower
+        matrix = np.zeros((fine, coarse))
+        matrix[np.arange(fine), lower] = 1.0 - weight
+        matrix[np.arange(fine), lower + 1] = weight
+        matrices.append(matrix)
+    return np.einsum("ai,ijk,bj->abk", matrices[0], flat, matrices[1])
+
+
+def _winslow_sweeps(flat: np.ndarray) -> np.ndarray:
+    """Winslow smoothing of a folded grid in its chart, boundary fixed (see fill_contour).
+
+    The first two coordinates define the metric coefficients; every coordinate is updated
+    with them. Gauss-Seidel over four colours (``(i % 2, j % 2)``: no two points of a colour
+    share the 9-point stencil) with over-relaxation. Folds are counted every 5 sweeps; the
+    iteration stops at none, and returns the least folded state seen. If the folds grow,
+    over-relaxation is dropped (it can excite an oscillation on badly folded grids).
+    """
+    grid = flat.transpose(2, 0, 1).copy()  # (k, n1, n2)
+    n1, n2 = grid.shape[1:]
+    best, best_folds = grid.copy(), folded_cells(flat)
+    relaxation = UNTANGLE_RELAXATION
+    for sweep in range(1, UNTANGLE_MAX_SWEEPS + 1):
+        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
+            rows, columns = slice(1 + pi, n1 - 1, 2), slice(1 + pj, n2 - 1, 2)
+            east, west = grid[:, 2 + pi : n1 : 2, columns], grid[:, pi : n1 - 2 : 2, columns]
+            north, south = grid[:, rows, 2 + pj : n2 : 2], grid[:, rows, pj : n2 - 2 : 2]
+            along_u, along_v = (east - west)[:2], (north - south)[:2]
+            a = np.einsum("kij,kij->ij", along_v, along_v)
+            b = np.einsum("kij,kij->ij", along_u, along_v)
+            c = np.einsum("kij,kij->ij", along_u, along_u)
+            twist = (
+                grid[:, 2 + pi : n1 : 2, 2 + pj : n2 : 2]
+                - grid[:, 2 + pi : n1 : 2, pj : n2 - 2 : 2]
+                - grid[:, pi : n1 - 2 : 2, 2 + pj : n2 : 2]
+                + grid[:, pi : n1 - 2 : 2, pj : n2 - 2 : 2]
+            )
+            # Central differences with unit spacing (the factors of 2 cancel in the ratio).
+            scale = 2.0 * np.maximum(a + c, 1e-300)  # a + c = 0 only where all four neighbours coincide
+            update = (a * (east + west) + c * (north + south) - 0.5 * b * twist) / scale
+            centre = grid[:, rows, columns]
+            centre += relaxation * (update - centre)
+        if sweep % 5 == 0:
+            folds = folded_cells(grid.transpose(1, 2, 0))
+            if folds < best_folds:
+                best, best_folds = grid.copy(), folds
+            elif folds > best_folds:
+                relaxation = 1.0
+            if best_folds == 0:
+                break
+    return best.transpose(1, 2, 0).copy()
+
+
+@lru_cache(maxsize=16)
+def grid_triangles(count_u: int, count_v: int) -> np.ndarray:
+    """Triangles of a ``count_u x count_v`` vertex grid (vertex ``i * count_v + j``), read-only.
+
+    Wound counter-clockwise in (u, v), so each triangle's right-hand normal follows
+    ``S_u x S_v``. Each quad a=(i, j), b=(i+1, j), c=(i+1, j+1), d=(i, j+1) is split along
+    the diagonal through the nearest patch corner: the corner cells of a patch spanning a
+    smooth contour have two nearly collinear boundary edges, and a triangle made of
+    those three boundary points would be a sliver of either orientation.
+
+    Returns
+    -------
+    (2 (count_u - 1) (count_v - 1), 3) int64 ndarray
+    """
+    i, j = np.meshgrid(np.arange(count_u - 1), np.arange(count_v - 1), indexing="ij")
+    a = i * count_v + j
+    b, c, d = a + count_v, a + count_v + 1, a + 1
+    through_ac = ((i < (count_u - 1) / 2) == (j < (count_v - 1) / 2))[..., None]
+    first = np.where(through_ac, np.stack([a, b, c], -1), np.stack([a, b, d], -1))
+    second = np.where(through_ac, np.stack([a, c, d], -1), np.stack([b, c, d], -1))
+    triangles = np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)]).astype(np.int64)
+    triangles.setflags(write=False)
+    return triangles
+
+
+@lru_cache(maxsize=16)
+def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
+    """``(u, v)`` of every vertex of a uniform ``count_u x count_v`` grid: (n, 2), read-only."""
+    u, v = np.meshgrid(np.linspace(0.0, 1.0, count_u), np.linspace(0.0, 1.0, count_v), indexing="ij")
+    tcoords = np.stack([u.ravel(), v.ravel()], axis=1)
+    tcoords.setflags(write=False)
+    return tcoords
+
+
+def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+    """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
+
+    Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
+    :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
+    are allocated, not initialised.
+
+    Returns
+    -------
+    polydata : vtkPolyData
+    points, normals : (count_u, count_v, 3) float64 ndarray
+        Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
+    """
+    cells_template, tcoords_template = _mesh_templates(count_u, count_v)
+    polydata = vtk.vtkPolyData()
+    vtk_points, points = _new_vtk_array(count_u * count_v, 3)
+    polydata.SetPoints(vtk.vtkPoints())
+    polydata.GetPoints().SetData(vtk_points)
+    cells = vtk.vtkCellArray()
+    cells.DeepCopy(cells_template)
+    polydata.SetPolys(cells)
+    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals")
+    polydata.GetPointData().SetNormals(vtk_normals)
+    tcoords = vtk.vtkDoubleArray()
+    tcoords.DeepCopy(tcoords_template)
+    polydata.GetPointData().SetTCoords(tcoords)
+    shape = (count_u, count_v, 3)
+    return polydata, points.reshape(shape), normals.reshape(shape)
+
+
+def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.ndarray) -> None:
+    """Unit vertex normals ``S_u x S_v / |S_u x S_v|`` of a grid mesh, written into ``out``.
+
+    Parameters
+    ----------
+    points : (R_u, R_v, 3) float ndarray
+        Grid vertices.
+    du, dv : (3, R_u, R_v) float ndarrays
+        Partial derivatives at the vertices, coordinate axis first.
+    out : (R_u, R_v, 3) float ndarray
+        Receives the normals.
+
+    Notes
+    -----
+    Where the analytic normal is undefined, or opposes the normal of the vertex's cell
+    on the boundary ring, the cell's normal is used: at the corners of a patch spanning
+    a smooth contour ``S_u`` and ``S_v`` are antiparallel, so there the analytic normal
+    has no reliable direction (corners always take their cell's).
+    """
+    normals = np.empty(du.shape)
+    normals[0] = du[1] * dv[2] - du[2] * dv[1]
+    normals[1] = du[2] * dv[0] - du[0] * dv[2]
+    normals[2] = du[0] * dv[1] - du[1] * dv[0]
+    length = np.sqrt(np.einsum("kij,kij->ij", normals, normals))
+    _repair_mesh_normals(points, normals, length)
+    np.divide(normals, length, out=out.transpose(2, 0, 1))
+
+
+def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.ndarray) -> None:
+    """Replace undefined or cell-contradicting vertex normals (in place) by their cell's.
+
+    ``points`` (R_u, R_v, 3); ``normals`` (3, R_u, R_v) not normalised; ``length`` their
+    norms, updated with them. The cell of vertex (i, j) is (min(i, R_u - 2), min(j, R_v - 2));
+    its normal is the cross product of its diagonals (the bilinear cell's normal at its
+    centre). Checked: the boundary ring, where a patch spanning a smooth contour
+    degenerates (its corners are always replaced), and vertices with a vanishing analytic
+    normal; inside, S_u x S_v is the surface's own normal.
+    """
+    i, j, replace_always = _boundary_ring(*points.shape[:2])
+    tiny = 1e-12 * max(float(length.max()), 1e-300)
+    if length.min() <= tiny:
+        degenerate_i, degenerate_j = np.nonzero(length <= tiny)
+        i, j = np.concatenate([i, degenerate_i]), np.concatenate([j, degenerate_j])
+        replace_always = np.concatenate([replace_always, np.ones(len(degenerate_i), dtype=bool)])
+    ci, cj = np.minimum(i, points.shape[0] - 2), np.minimum(j, points.shape[1] - 2)
+    cells = np.cross(points[ci + 1, cj + 1] - points[ci, cj], points[ci, cj + 1] - points[ci + 1, cj])
+    bad = replace_always | (np.einsum("ki,ik->i", normals[:, i, j], cells) <= 0.0)
+    normals[:, i[bad], j[bad]] = cells[bad].T
+    length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
+
+
+def _new_vtk_array(tuples: int, components: int, name: str | None = None):
+    """A new vtkDoubleArray and a writeable numpy view of its memory (n, components)."""
+    array = vtk.vtkDoubleArray()
+    array.SetNumberOfComponents(components)
+    array.SetNumberOfTuples(tuples)
+    if name:
+        array.SetName(name)
+    return array, numpy_support.vtk_to_numpy(array)
+
+
+@lru_cache(maxsize=16)
+def _mesh_templates(count_u: int, count_v: int):
+    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh."""
+    triangles = grid_triangles(count_u, count_v)
+    cells = polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys()
+    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v), deep=True)
+    tcoords.SetName("TCoords")
+    return cells, tcoords
+
+
+@lru_cache(maxsize=16)
+def _boundary_ring(count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices (i, j) of the boundary vertices of a grid, and which of them are corners."""
+    ring = np.zeros((count_u, count_v), dtype=bool)
+    ring[[0, -1], :] = True
+    ring[:, [0, -1]] = True
+    i, j = np.nonzero(ring)
+    corner = ((i == 0) | (i == count_u - 1)) & ((j == 0) | (j == count_v - 1))
+    return i, j, corner
