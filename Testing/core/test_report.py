@@ -364,3 +364,53 @@ def test_report_of_an_edited_plan_says_it_needs_evaluating(plan):
     text = " ".join(page.text)
     assert "has not been evaluated" in text and "without the case" in text
     assert not [key for key in page.cells if key.startswith(("volumes.", "margins."))]
+
+
+def planar_plan(case, offset_mm: float):
+    """A plan whose surface is the plane ``offset_mm`` beyond the tumour, towards the nearest
+    liver surface, clipped to the liver; no volumetry (as for a plan loaded from a file)."""
+    from liverplan import margins, surface
+    from liverplan.geometry import centre_of_mass, points_of
+    from liverplan.plan import PlanParameters
+
+    tumour = points_of(case.tumours[0])
+    centre = centre_of_mass(case.tumours[0])
+    liver = points_of(case.liver)
+    normal = liver[np.argmin(np.linalg.norm(liver - centre, axis=1))] - centre
+    normal /= np.linalg.norm(normal)
+    origin = centre + (np.max((tumour - centre) @ normal) + offset_mm) * normal
+    u = np.cross(normal, [0.0, 0.0, 1.0] if abs(normal[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    extent = np.linspace(-250.0, 250.0, 6)
+    grid = origin + extent[:, None, None] * u + extent[None, :, None] * v
+    mesh = margins.clip_inside(surface.fit_bezier(grid).mesh(resolution=(150, 150)), case.liver)
+    return ResectionPlan(
+        case_name=case.name,
+        parameters=PlanParameters(),
+        contour_points=np.zeros((0, 3)),
+        efa={},
+        surface=None,
+        surface_mesh=margins.margin_map(mesh, case.tumours),
+    )
+
+
+def test_renders_of_the_real_case_show_its_margin_map(case_a, gl, tmp_path):
+    plan = planar_plan(case_a, offset_mm=12.0)
+    values = distances(plan)
+    assert values.min() == pytest.approx(12.0, abs=1.0)
+    images = render.render_views(plan, case_a, views=("resection", "anterior"), size=(320, 240))
+    facing, anterior = (decode_png(png) for png in images.values())
+    assert facing.std() > 0.05 and anterior.std() > 0.05
+    threshold = plan.parameters.margin_threshold_mm
+    for band in ("band", "above"):
+        if np.mean(banded(values, threshold) == band) > 0.05:
+            assert hue_fraction(facing, band) > 0.005, band
+    # Nothing of the surface is closer than 10 mm: no red anywhere.
+    assert hue_fraction(facing, "below") < 1e-4 and hue_fraction(anterior, "below") < 1e-4
+    assert highlighted_fraction(anterior) > 0.005
+    text = report.write_report(plan, case_a, tmp_path / "report.html", size=(320, 240)).read_text(
+        encoding="utf-8"
+    )
+    assert len([a for tag, a in parse(text).attributes if tag == "img"]) == 2
+    assert "portal" in text and "hepatic" in text
