@@ -200,7 +200,7 @@ def _tumour_masks(territories: Territories, tumours, parenchyma: np.ndarray) -> 
                 raise InputError(
                     f"tumours[{index}] must be a closed vtkPolyData surface, got {type(mesh).__name__}"
                 )
-            inside = sitk.GetArrayViewFromImage(label_from_surface(mesh, territories.labelmap)) > 0
+            inside = sitk.GetArrayFromImage(label_from_surface(mesh, territories.labelmap)) > 0
             masks.append(inside | (label == FIRST_TUMOUR_VALUE + index))
     masks = [mask & parenchyma for mask in masks]
     if not masks:
