@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 ROLE_ATTRIBUTE = "LiverResectionPlanning.Role"
 PLAN_ROLE = "Plan"
 _PREFIX = "LiverResectionPlanning."
+_MOVE_TOLERANCE_MM = 1e-3
 
 
 class ResectionPlanningSceneLogic:
@@ -242,8 +243,6 @@ class ResectionPlanningSceneLogic:
             raise InputError("choose or place the reference points (a line: P_I first, then P_E)")
         if method == "curve" and closed_curve is None:
             raise InputError("choose the closed curve drawn on the liver")
-        if labelmap is None:
-            labelmap = inputs.get("labelmap")
         plan_node = self.scene.AddNewNodeByClass("vtkMRMLTextNode", self.scene.GenerateUniqueName(name))
         plan_node.SetAttribute(ROLE_ATTRIBUTE, PLAN_ROLE)
         self._store_inputs(plan_node, inputs, reference_line, closed_curve, labelmap)
@@ -266,6 +265,10 @@ class ResectionPlanningSceneLogic:
         return plan_resection(case, control_points=curve, progress=progress, **parameters)
 
     def _store_inputs(self, plan_node, inputs, reference_line, closed_curve, labelmap) -> None:
+        if inputs.get("liver") is None:
+            raise InputError("choose the liver (a model or a segmentation) first")
+        if labelmap is None:
+            labelmap = inputs.get("labelmap")
         plan_node.SetNodeReferenceID("liver", inputs["liver"].GetID())
         for role in ("tumours", "vessels"):
             for node in _as_list(inputs.get(role, ())):
@@ -371,7 +374,8 @@ class ResectionPlanningSceneLogic:
     def _edited_plan(self, nodes: PlanNodes) -> ResectionPlan:
         plan = self.plan_of(nodes)
         net = adapters.control_net_from_markups(nodes.control_net, plan.surface.control_points.shape[:2])
-        moved = np.argwhere(np.any(np.abs(net - plan.surface.control_points) > 1e-9, axis=-1))
+        # Markups keep positions to about 1e-6 mm: smaller differences are not edits.
+        moved = np.argwhere(np.any(np.abs(net - plan.surface.control_points) > _MOVE_TOLERANCE_MM, axis=-1))
         for i, j in moved:
             plan = plan.with_control_point(int(i), int(j), net[i, j])
         return plan

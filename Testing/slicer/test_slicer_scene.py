@@ -430,3 +430,87 @@ def test_real_liver_plan_in_scene_gives_what_plan_resection_gives(case_a_dir):
     assert scene_result["Resected volume"] == pytest.approx(direct["volumes"]["resected_ml"], rel=1e-9)
     assert scene_result["Remnant volume"] == pytest.approx(direct["volumes"]["remnant_ml"], rel=1e-9)
     assert scene_result["Safety margin, tumour 1"] == pytest.approx(direct["margin_mm"], rel=1e-9)
+
+
+def test_curve_method_plans_from_the_closed_curve_node(scene, asymmetric_case):
+    logic = ResectionPlanningSceneLogic(scene)
+    inputs = logic.add_case(asymmetric_case)
+    # A curve drawn around the liver in the plane x = 24 mm (LPS), 3 mm from the tumour,
+    # typed in RAS; the plan resects the ellipsoid's cap beyond that plane.
+    centre, (a, b, c) = np.array([14.0, -9.0, 6.0]), (60.0, 45.0, 40.0)
+    height = 24.0 - centre[0]
+    shrink = np.sqrt(1 - (height / a) ** 2)
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    drawn = np.c_[
+        np.full(12, 24.0), centre[1] + b * shrink * np.cos(angles), centre[2] + c * shrink * np.sin(angles)
+    ]
+    curve = scene.AddNewNodeByClass("vtkMRMLMarkupsClosedCurveNode")
+    for point in drawn:
+        curve.AddControlPoint(vtk.vtkVector3d(*(point * FLIP)))
+    nodes = logic.create_plan(inputs, closed_curve=curve, method="curve", **OPTIONS)
+    rows = adapters.table_rows(nodes.results_table)
+    cap_ml = np.pi * b * c * (a - height) ** 2 * (2 * a + height) / (3 * a**2) / 1000.0  # ellipsoid cap
+    assert rows["Resected volume"] == pytest.approx(cap_ml, rel=0.02)
+    assert rows["Safety margin, tumour 1"] == pytest.approx(36.0 - 9.0 - 24.0, abs=0.3)
+    direct = liverplan.plan_resection(asymmetric_case, method="curve", control_points=drawn, **OPTIONS)
+    assert rows["Resected volume"] == pytest.approx(direct.volumes["resected_ml"], rel=1e-9)
+    np.testing.assert_allclose(logic.plan_of(nodes).curve_points, drawn, atol=1e-9)
+    with pytest.raises(liverplan.InputError, match="closed curve"):
+        logic.create_plan(inputs, method="curve", **OPTIONS)
+
+
+def test_dragging_a_reference_point_replans_when_live(scene, asymmetric_case):
+    queued = []
+    logic = ResectionPlanningSceneLogic(scene, schedule=lambda delay_ms, callback: queued.append(callback))
+    inputs = logic.add_case(asymmetric_case)
+    line = logic.place_reference_points(asymmetric_case)
+    nodes = logic.create_plan(inputs, reference_line=line, **OPTIONS)
+    p_internal, p_external = adapters.line_endpoints(line)
+    closer = p_internal + 0.9 * (p_external - p_internal)  # nothing changes until the timer fires
+    adapters.set_markups_points(line, [p_internal, closer])
+    assert len(queued) == 1
+    queued.pop()()
+    plan = logic.plan_of(nodes)
+    np.testing.assert_allclose(plan.p_external, closer, atol=1e-9)
+    direct = liverplan.plan_resection(asymmetric_case, p_internal=p_internal, p_external=closer, **OPTIONS)
+    assert adapters.table_rows(nodes.results_table)["Resected volume"] == pytest.approx(
+        direct.volumes["resected_ml"], rel=1e-9
+    )
+    logic.set_live_update(nodes, False)  # without live update, moving the points waits
+    adapters.set_markups_points(line, [p_internal, p_external])
+    assert queued == []
+
+
+def test_plan_file_saved_from_the_scene_loads_into_another_scene(scene, asymmetric_case, tmp_path):
+    logic, _, _, nodes = _plan_in_scene(scene, asymmetric_case)
+    point = logic.plan_of(nodes).surface.control_points[1, 2]
+    _, p_external = adapters.line_endpoints(nodes.plan_node.GetNodeReference("referenceLine"))
+    moved = point + 8.0 * (point - p_external) / np.linalg.norm(point - p_external)
+    logic.set_live_update(nodes, False)
+    logic.move_control_point(nodes, 1, 2, moved)  # an edit not yet evaluated
+    logic.save_plan(nodes, tmp_path / "plan.json")
+    other = slicer.vtkMRMLScene()
+    other_logic = ResectionPlanningSceneLogic(other)
+    inputs = other_logic.add_case(asymmetric_case)
+    loaded = other_logic.load_plan(tmp_path / "plan.json", inputs)
+    plan = other_logic.plan_of(loaded)
+    np.testing.assert_allclose(plan.surface.control_points[1, 2], moved)
+    direct = logic.reevaluate(nodes)  # the same edit evaluated in the first scene
+    assert plan.volumes == direct.volumes
+    assert adapters.table_rows(loaded.results_table)["Evaluated"] == 1.0
+
+
+def test_export_report_writes_the_plan_folder(scene, asymmetric_case, tmp_path):
+    logic, _, _, nodes = _plan_in_scene(scene, asymmetric_case)
+    written = logic.export_report(nodes, tmp_path / "report", render=False)
+    for name in (
+        "plan.json",
+        "resection_surface.vtp",
+        "contour.vtp",
+        "resected.nrrd",
+        "remnant.nrrd",
+        "report.html",
+    ):
+        assert name in written and written[name].is_file(), name
+    again = liverplan.ResectionPlan.from_json(written["plan.json"])
+    assert again.volumes == logic.plan_of(nodes).volumes
