@@ -11,8 +11,10 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/display.py
   ${MODULE_NAME}Lib/scene.py
   liverplan/__init__.py
+  liverplan/batch.py
   liverplan/bspline.py
   liverplan/case.py
+  liverplan/cli.py
   liverplan/contour.py
   liverplan/efa.py
   liverplan/errors.py
@@ -21,7 +23,10 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/grids.py
   liverplan/io.py
   liverplan/margins.py
+  liverplan/outputs.py
   liverplan/phantom.py
+  liverplan/plan.py
+  liverplan/planfile.py
   liverplan/render.py
   liverplan/report.py
   liverplan/segments.py

@@ -26,6 +26,8 @@ from .errors import (
 __version__ = "0.1.0"
 
 _SUBMODULES = (
+    "batch",
+    "bspline",
     "case",
     "cli",
     "contour",
@@ -35,10 +37,14 @@ _SUBMODULES = (
     "geometry",
     "io",
     "margins",
+    "outputs",
     "phantom",
     "plan",
+    "planfile",
+    "render",
     "report",
     "segments",
+    "stattests",
     "study",
     "surface",
     "volumetry",

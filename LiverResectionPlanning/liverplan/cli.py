@@ -24,6 +24,11 @@ __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_USAGE", "EXIT_INPUT", "EXIT_
 
 EXIT_OK, EXIT_USAGE, EXIT_INPUT, EXIT_INVALID_PLAN = 0, 2, 3, 4
 
+#: The demo's tumour: ((x, y, z), radius) in mm, placed so that the automatic reference
+#: points (METHOD.md 1a: the cut passes halfway between tumour and liver centre) leave a
+#: margin of about 12 mm.
+DEMO_TUMOURS = (((50.0, -15.0, 10.0), 12.0),)
+
 
 class ProgressPrinter:
     """progress(fraction, message) for the terminal: a bar on a TTY, lines otherwise."""
@@ -274,7 +279,7 @@ def _run_demo(args) -> int:
     from .phantom import ellipsoid_case
     from .plan import plan_resection
 
-    case = ellipsoid_case()
+    case = ellipsoid_case(tumours=DEMO_TUMOURS, name="demo-phantom")
     plan = plan_resection(case, progress=ProgressPrinter(quiet=args.quiet, label="demo"))
     _print_summary(_finish(plan, case, args, report=True, render=not args.no_render), args)
     return EXIT_OK

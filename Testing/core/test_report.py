@@ -276,7 +276,7 @@ def test_rendered_report_is_self_contained(rendered_report):
         if "src" in attributes:
             assert tag == "img" and attributes["src"].startswith("data:image/png;base64,")
     images = {a["data-view"]: a["src"] for tag, a in page.attributes if tag == "img"}
-    assert list(images) == ["anterior", "superior"]
+    assert list(images) == ["anterior", "resection"]
     for source in images.values():
         pixels = decode_png(base64.b64decode(source.split(",", 1)[1]))
         assert pixels.shape == (240, 320, 3) and pixels.std() > 0.05
