@@ -166,5 +166,9 @@ def result_rows(plan) -> list[tuple[str, float, str]]:
     for index, margin in enumerate(plan.margins):
         rows.append((f"Safety margin, tumour {index + 1}", margin.min_mm, "mm"))
         rows.append((f"Cuts tumour {index + 1}", 1.0 if margin.cuts_tumour else 0.0, "yes = 1"))
+    for contact in plan.vessel_contacts:
+        rows.append(
+            (f"Vessel crossing, {contact.vessel} {contact.index + 1}", contact.calibre_mm, "mm calibre")
+        )
     rows.append(("Margin threshold", plan.parameters.margin_threshold_mm, "mm"))
     return rows

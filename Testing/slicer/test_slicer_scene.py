@@ -154,6 +154,8 @@ def test_plan_in_scene_equals_plan_resection_on_the_lps_case(scene, asymmetric_c
         rows["Total liver volume"], rel=1e-12
     )
     assert rows["Total liver volume"] == pytest.approx(asymmetric_case.truth["liver_ml"], rel=0.03)
+    crossings = {k: v for k, v in rows.items() if k.startswith("Vessel crossing")}
+    assert sorted(crossings.values()) == pytest.approx(sorted(c.calibre_mm for c in direct.vessel_contacts))
     # The surface model is the plan's mesh shown in RAS, with the margin scalars.
     model_points = numpy_support.vtk_to_numpy(nodes.resection_model.GetPolyData().GetPoints().GetData())
     np.testing.assert_allclose(model_points * FLIP, points_of(direct.surface_mesh), atol=1e-6)

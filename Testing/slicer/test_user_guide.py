@@ -1,0 +1,48 @@
+"""The scripting examples of docs/user_guide.md run as written.
+
+Code blocks whose first line is ``# runs in: python`` run in one namespace, in order (they
+need only liverplan). Blocks marked ``# runs in: slicer`` are for the Slicer Python
+console: they run with ``slicer.mrmlScene`` standing for a real MRML scene from the
+slicer-core wheel, and skip when the wheel is missing. Unmarked blocks are not run.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+GUIDE = Path(__file__).resolve().parents[2] / "docs" / "user_guide.md"
+
+
+def blocks(kind: str) -> list[str]:
+    code = re.findall(r"```python\n(.*?)```", GUIDE.read_text(), re.S)
+    return [block for block in code if block.startswith(f"# runs in: {kind}\n")]
+
+
+def test_the_guide_has_runnable_examples_of_both_kinds():
+    assert len(blocks("python")) >= 2 and len(blocks("slicer")) >= 1
+
+
+def test_plain_python_examples_run():
+    namespace: dict = {}
+    for block in blocks("python"):
+        exec(compile(block, str(GUIDE), "exec"), namespace)  # noqa: S102  (our own documentation)
+    assert namespace["again"].volumes == namespace["edited"].volumes
+
+
+@pytest.mark.slicer
+def test_slicer_console_examples_run(scene):
+    class _Console:
+        """What the examples read from the ``slicer`` module inside Slicer: its scene."""
+
+        mrmlScene = scene
+
+    namespace = {"slicer": _Console}
+    for block in blocks("slicer"):
+        assert "slicer." not in block.replace("slicer.mrmlScene", ""), "only slicer.mrmlScene is provided"
+        exec(compile(block, str(GUIDE), "exec"), namespace)  # noqa: S102
+    plan_nodes = namespace["plan_nodes"]
+    assert plan_nodes.results_table.IsA("vtkMRMLTableNode")
+    assert scene.GetNodeByID(plan_nodes.plan_node.GetID()) is plan_nodes.plan_node
