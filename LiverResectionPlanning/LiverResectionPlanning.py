@@ -28,6 +28,7 @@ from slicer.ScriptedLoadableModule import (
 )
 from slicer.util import VTKObservationMixin
 
+from liverplan.errors import LiverPlanError
 from LiverResectionPlanningLib.adapters import line_endpoints, table_rows
 from LiverResectionPlanningLib.scene import PLAN_ROLE, ROLE_ATTRIBUTE, ResectionPlanningSceneLogic
 
@@ -425,8 +426,11 @@ class LiverResectionPlanningLogic(ScriptedLoadableModuleLogic):
         """The results table node and a status line (warnings) of the selected plan."""
         if parameters is None or parameters.plan is None:
             return {"table": None, "status": ""}
-        planNodes = self.sceneLogic.nodes_of(parameters.plan)
-        plan = self.sceneLogic.plan_of(planNodes)
+        try:
+            planNodes = self.sceneLogic.nodes_of(parameters.plan)
+            plan = self.sceneLogic.plan_of(planNodes)
+        except LiverPlanError as error:  # e.g. a plan node whose text was edited by hand
+            return {"table": None, "status": str(error)}
         status = "Evaluated." if plan.evaluated else "Surface edited: press Compute volumes."
         if plan.warnings:
             status += " Warnings: " + "; ".join(plan.warnings)

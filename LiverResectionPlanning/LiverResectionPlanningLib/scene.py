@@ -74,7 +74,11 @@ class ResectionPlanningSceneLogic:
         self._observations: dict[str, list] = {}
         self._pending: dict[str, Callable] = {}
         self._updating = False
-        self.evaluations = 0  # full re-evaluations run by observers (for the module's status line)
+        self.evaluations = 0  # re-evaluations run by observers
+        # Node IDs are reused after the scene is closed: forget every plan then.
+        self._close_tag = scene.AddObserver(
+            slicer.vtkMRMLScene.EndCloseEvent, lambda caller, event: self._forget()
+        )
 
     # ----------------------------------------------------------------- inputs
     def add_case(self, case: Case, *, name: str | None = None) -> dict:
@@ -402,10 +406,17 @@ class ResectionPlanningSceneLogic:
 
     def stop_observing(self) -> None:
         """Remove every observer this logic added (call before dropping the logic)."""
+        self._forget()
+        self.scene.RemoveObserver(self._close_tag)
+
+    def _forget(self) -> None:
         for observations in self._observations.values():
             for node, tag in observations:
                 node.RemoveObserver(tag)
         self._observations.clear()
+        self._plans.clear()
+        self._cases.clear()
+        self._pending.clear()
 
     def _live(self, plan_id: str) -> bool:
         node = self.scene.GetNodeByID(plan_id)
@@ -432,6 +443,8 @@ class ResectionPlanningSceneLogic:
             callback()
 
     def _run_edit(self, plan_id: str, *, full: bool = False, replan: bool = False) -> None:
+        if self.scene.GetNodeByID(plan_id) is None:  # removed while the timer ran
+            return
         nodes = self.nodes_of(plan_id)
         try:
             if replan:

@@ -516,3 +516,25 @@ def test_export_report_writes_the_plan_folder(scene, asymmetric_case, tmp_path):
         assert name in written and written[name].is_file(), name
     again = liverplan.ResectionPlan.from_json(written["plan.json"])
     assert again.volumes == logic.plan_of(nodes).volumes
+
+
+def test_closing_the_scene_forgets_its_plans(scene, asymmetric_case):
+    queued = []
+    logic = ResectionPlanningSceneLogic(scene, schedule=lambda delay_ms, callback: queued.append(callback))
+    inputs = logic.add_case(asymmetric_case)
+    line = logic.place_reference_points(asymmetric_case)
+    nodes = logic.create_plan(inputs, reference_line=line, **OPTIONS)
+    logic.move_control_point(nodes, 1, 1, logic.plan_of(nodes).surface.control_points[1, 1] + 1.0)
+    plan_id = nodes.plan_node.GetID()
+    scene.Clear(0)
+    for callback in queued:  # a timer firing after the close does nothing
+        callback()
+    assert logic.evaluations == 0
+    # IDs are reused after a close: a new plan with the old ID is observed and planned afresh.
+    inputs = logic.add_case(asymmetric_case)
+    line = logic.place_reference_points(asymmetric_case)
+    queued.clear()
+    nodes = logic.create_plan(inputs, reference_line=line, **OPTIONS)
+    assert nodes.plan_node.GetID() == plan_id
+    logic.move_control_point(nodes, 1, 1, logic.plan_of(nodes).surface.control_points[1, 1] + 1.0)
+    assert len(queued) == 1
