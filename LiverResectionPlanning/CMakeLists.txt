@@ -9,13 +9,16 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/__init__.py
   ${MODULE_NAME}Lib/adapters.py
   ${MODULE_NAME}Lib/display.py
+  ${MODULE_NAME}Lib/inputs.py
   ${MODULE_NAME}Lib/scene.py
   liverplan/__init__.py
+  liverplan/barrier.py
   liverplan/batch.py
   liverplan/bspline.py
   liverplan/case.py
   liverplan/cli.py
   liverplan/contour.py
+  liverplan/distance.py
   liverplan/efa.py
   liverplan/errors.py
   liverplan/filling.py

@@ -9,12 +9,15 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import SimpleITK as sitk
 import vtk
 from vtk.util import numpy_support
 
-from liverplan import margins, phantom, volumetry
+from liverplan import io, margins, phantom, volumetry
 from liverplan.geometry import points_of, polydata_from_arrays
 
 SIZE = (512, 512, 300)
@@ -79,8 +82,8 @@ def stages():
     def resection_volumes():
         return volumetry.resection_volumes(image, surface)
 
-    # Margins: 200 x 200 surface, tumour of 4,032 triangles (64 meridians x 32 parallels).
-    tumour = phantom.sphere_mesh(TUMOUR_CENTRE, TUMOUR_RADIUS, resolution=64)
+    # Margins: 200 x 200 surface, tumour of 4,092 triangles (66 meridians x 33 parallels).
+    tumour = phantom.sphere_mesh(TUMOUR_CENTRE, TUMOUR_RADIUS, resolution=66)
     near_surface = plane_patch(TUMOUR_CENTRE + (TUMOUR_RADIUS + 5.0) * normal, normal, 100.0, 200)
     distance = vtk.vtkImplicitPolyDataDistance()
     distance.SetInput(tumour)
@@ -98,10 +101,36 @@ def stages():
         return margins.margin_map(near_surface, [tumour])
 
     triangles = tumour.GetNumberOfPolys()
-    return [
+    result = [
         ("volumetry: bare sitk.ConnectedThreshold 512x512x300", bare_connected_threshold),
         ("volumetry: resection_volumes 512x512x300, 200x200 plane", resection_volumes),
         (f"margins: vtkImplicitPolyDataDistance 40k points vs {triangles} triangles", implicit_distance),
         (f"margins: safety_margins 200x200 vs {triangles} triangles", safety_margins),
         (f"margins: margin_map 200x200 vs {triangles} triangles", margin_map),
     ]
+    case_dir = _case_dir()
+    if case_dir is not None:
+        case = io.read_case(case_dir)
+        cut = plane_patch((2.0, -175.0, -303.0), (1.0, 0.0, 0.0), 160.0, 200)
+        label = case.labelmap(1.0)
+        result += [
+            (
+                "volumetry: resection_volumes liver-case-a 1 mm, 200x200 plane",
+                lambda: volumetry.resection_volumes(label, cut, tumours=case.tumours),
+            ),
+            (
+                "margins: safety_margins liver-case-a, 200x200 plane clipped to the liver",
+                lambda: margins.safety_margins(cut, case.tumours, liver=case.liver),
+            ),
+            (
+                "margins: vessel_contacts liver-case-a, 200x200 plane clipped to the liver",
+                lambda: margins.vessel_contacts(cut, case.vessels, liver=case.liver),
+            ),
+        ]
+    return result
+
+
+def _case_dir() -> Path | None:
+    folder = Path(os.environ.get("LIVERPLAN_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+    case_dir = folder / "liver-case-a"
+    return case_dir if (case_dir / "liver.vtk").is_file() else None

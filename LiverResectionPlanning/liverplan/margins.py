@@ -20,11 +20,25 @@ from dataclasses import dataclass
 
 import numpy as np
 import vtk
-from scipy.spatial import cKDTree
 from vtk.util import numpy_support
 
+from .distance import (
+    ClosedSurface,
+    clip_by_values,
+    clip_inside,
+    exact_signed,
+    longest_edge,
+    mesh_list,
+    pairs_within,
+    segments_cross_triangles,
+    signed_distances,
+    signed_near,
+    triangle_areas,
+    triangle_mesh,
+    unique_edges,
+)
 from .errors import InputError
-from .geometry import clean_triangulate, points_of, triangles_of
+from .geometry import points_of, triangles_of
 
 __all__ = [
     "Margin",
@@ -40,8 +54,11 @@ __all__ = [
     "RISK_ARRAY",
 ]
 
+
 #: Name of the per-point signed distance array added by :func:`margin_map`.
 DISTANCE_ARRAY = "DistanceToTumour_mm"
+
+
 #: Name of the per-point risk class array added by :func:`margin_map`.
 RISK_ARRAY = "MarginRisk"
 
@@ -117,226 +134,7 @@ class VesselContact:
     length_mm: float
 
 
-def _triangle_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
-    if not isinstance(polydata, vtk.vtkPolyData):
-        raise InputError(f"{what} must be a vtkPolyData triangle mesh, got {type(polydata).__name__}")
-    try:
-        triangles = triangles_of(polydata)
-    except InputError:
-        polydata = clean_triangulate(polydata)
-        triangles = triangles_of(polydata)
-    points = points_of(polydata)
-    if len(triangles) == 0:
-        raise InputError(f"{what} has no triangles")
-    if not np.all(np.isfinite(points)):
-        raise InputError(f"{what} has NaN or infinite coordinates")
-    return polydata, points, triangles
-
-
-def _closed_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray, np.ndarray]:
-    """A closed triangle mesh: the mesh, its points, triangles and unique edges."""
-    polydata, points, triangles = _triangle_mesh(polydata, what)
-    keys, counts, base = _edge_keys(triangles)
-    if np.any(counts != 2):
-        raise InputError(
-            f"{what} is not a closed surface (it has holes or non-manifold edges): close or remesh it"
-        )
-    return polydata, points, triangles, np.stack(np.divmod(keys, base), axis=1)
-
-
-def _mesh_list(meshes, what: str) -> list:
-    if isinstance(meshes, vtk.vtkPolyData):
-        return [meshes]
-    try:
-        return list(meshes)
-    except TypeError:
-        raise InputError(
-            f"{what} must be a vtkPolyData or a list of them, got {type(meshes).__name__}"
-        ) from None
-
-
-def _implicit_distance(polydata: vtk.vtkPolyData) -> vtk.vtkImplicitPolyDataDistance:
-    distance = vtk.vtkImplicitPolyDataDistance()
-    distance.SetInput(polydata)
-    return distance
-
-
-def _evaluate(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) -> np.ndarray:
-    """Exact signed distances of points (negative inside), one C++ loop."""
-    if len(points) == 0:
-        return np.zeros(0)
-    values = vtk.vtkDoubleArray()
-    distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(points), deep=True), values)
-    return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
-
-
-def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
-    """Largest distance from a point of a triangle to its nearest corner.
-
-    At most the circumradius (the circumcentre is the farthest point from the corners
-    when inside) and at most the longest edge (the triangle's diameter).
-    """
-    a, b, c = (points[triangles[:, k]] for k in range(3))
-    ab, bc, ca = (np.linalg.norm(u, axis=1) for u in (b - a, c - b, a - c))
-    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
-    return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
-
-
-class _Solid:
-    """A closed mesh with the structures the bounds need."""
-
-    def __init__(self, polydata, what: str) -> None:
-        self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
-        self.tree = cKDTree(self.points)
-        self.corner_bound = _corner_bound(self.points, self.triangles)
-        self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
-        self.distance = _implicit_distance(self.polydata)
-        corners = self.points[self.triangles]
-        self.triangle_centroids = corners.mean(axis=1)
-        self.triangle_radius = float(np.linalg.norm(corners - self.triangle_centroids[:, None], axis=2).max())
-        edge_vectors = self.points[self.edges[:, 1]] - self.points[self.edges[:, 0]]
-        self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
-
-    def box_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
-        outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
-        return np.sqrt(np.einsum("ij,ij->i", outside, outside))
-
-    def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds of the unsigned distance of points to the surface."""
-        # Threads pay off only for large queries.
-        upper, _ = self.tree.query(points, workers=-1 if len(points) > 20000 else 1)
-        return upper - self.corner_bound, upper
-
-    def in_box(self, points: np.ndarray) -> np.ndarray:
-        return np.all((points >= self.low) & (points <= self.high), axis=1)
-
-    def closest_point(self, point: np.ndarray) -> np.ndarray:
-        closest = [0.0, 0.0, 0.0]
-        self.distance.EvaluateFunctionAndGetClosestPoint(point, closest)
-        return np.array(closest)
-
-
-def signed_distances(points, closed_mesh: vtk.vtkPolyData, *, band_mm: float | None = None) -> np.ndarray:
-    """Exact signed distances of points to a closed triangle mesh (negative inside).
-
-    Parameters
-    ----------
-    points : (n, 3) array_like
-        LPS mm.
-    closed_mesh : vtkPolyData
-        Closed, consistently oriented triangle surface.
-    band_mm : float, optional
-        Only distances below this (in absolute value) are needed exactly: points provably
-        outside at more than ``band_mm`` get a value that is a lower bound above it.
-
-    Returns
-    -------
-    (n,) float ndarray, mm.
-    """
-    from .geometry import as_points
-
-    points = as_points(points, min_count=0)
-    solid = _Solid(closed_mesh, "the mesh")
-    return _signed(solid, points, band_mm)
-
-
-def _signed(solid: _Solid, points: np.ndarray, band_mm: float | None) -> np.ndarray:
-    if band_mm is None:
-        return _evaluate(solid.distance, points)
-    lower, _ = solid.bounds(points)
-    values = lower.copy()
-    needed = solid.in_box(points) | (lower <= band_mm)
-    values[needed] = _evaluate(solid.distance, points[needed])
-    return values
-
-
-def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
-    """The part of a surface inside a closed mesh (e.g. the resection surface inside the
-    liver), cut along the mesh by linear interpolation of the exact signed distance."""
-    surface, points, _ = _triangle_mesh(surface, "the resection surface")
-    solid = _Solid(closed_mesh, "the liver surface")
-    edge = _longest_edge(surface)
-    return _clip_by_values(surface, _signed(solid, points, edge))
-
-
-def _longest_edge(surface: vtk.vtkPolyData) -> float:
-    return _longest_edge_of(points_of(surface), triangles_of(surface))
-
-
-def _longest_edge_of(points: np.ndarray, triangles: np.ndarray) -> float:
-    if len(triangles) == 0:
-        return 0.0
-    corners = points[triangles]
-    return float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2))) * (1 + 1e-9)
-
-
-def _clip_by_values(surface: vtk.vtkPolyData, values: np.ndarray) -> vtk.vtkPolyData:
-    """Keep the part of the surface where the interpolated values are <= 0."""
-    copy = vtk.vtkPolyData()
-    copy.ShallowCopy(surface)
-    scalars = numpy_support.numpy_to_vtk(values, deep=True)
-    scalars.SetName("_clip_values")
-    copy.GetPointData().SetScalars(scalars)
-    clip = vtk.vtkClipPolyData()
-    clip.SetInputData(copy)
-    clip.SetValue(0.0)
-    clip.InsideOutOn()
-    clip.Update()
-    triangulate = vtk.vtkTriangleFilter()
-    triangulate.SetInputConnection(clip.GetOutputPort())
-    triangulate.PassLinesOff()
-    triangulate.PassVertsOff()
-    triangulate.Update()
-    output = vtk.vtkPolyData()
-    output.ShallowCopy(triangulate.GetOutput())
-    output.GetPointData().RemoveArray("_clip_values")
-    return output
-
-
-def _segments_cross_triangles(start, end, a, b, c) -> np.ndarray:
-    """Row-wise closed segment-triangle intersection (Moller & Trumbore 1997), inclusive
-    with a relative slack of 1e-9; coplanar pairs count as not crossing."""
-    direction = end - start
-    edge1, edge2 = b - a, c - a
-    p = np.cross(direction, edge2)
-    det = np.einsum("ij,ij->i", edge1, p)
-    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1) * np.linalg.norm(direction, axis=1)
-    ok = np.abs(det) > 1e-12 * scale
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = start - a
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, edge1)
-    v = np.einsum("ij,ij->i", direction, q) * inv
-    t = np.einsum("ij,ij->i", edge2, q) * inv
-    slack = 1e-9
-    return ok & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t >= -slack) & (t <= 1 + slack)
-
-
-def _pairs_within(
-    query: np.ndarray, radius: np.ndarray, targets: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (query i, target j) with |query_i - target_j| <= radius_i."""
-    if len(query) == 0 or len(targets) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    found = cKDTree(targets).query_ball_point(query, radius)
-    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
-    if counts.sum() == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.repeat(np.arange(len(query)), counts), np.concatenate([f for f in found if f]).astype(np.int64)
-
-
-def _edges(triangles: np.ndarray) -> np.ndarray:
-    """Unique undirected edges (e, 2) of triangles, lower index first."""
-    if len(triangles) == 0:
-        return np.zeros((0, 2), np.int64)
-    keys, _, base = _edge_keys(triangles)
-    return np.stack(np.divmod(keys, base), axis=1)
-
-
-def _surface_crosses(points, triangles, lower, longest, solid: _Solid) -> bool:
+def _surface_crosses(points, triangles, lower, longest, solid: ClosedSurface) -> bool:
     """Whether a surface triangle crosses the tumour surface (both ways: a surface edge
     through a tumour triangle, or a tumour edge through a surface triangle).
 
@@ -346,17 +144,17 @@ def _surface_crosses(points, triangles, lower, longest, solid: _Solid) -> bool:
     diameter of the box, so only a few primitives near the tumour are tested.
     """
     close = lower[triangles] <= longest
-    edges = _edges(triangles[np.sum(close, axis=1) >= 2])
+    edges = unique_edges(triangles[np.sum(close, axis=1) >= 2])
     length = np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
     near = np.maximum(lower[edges[:, 0]], lower[edges[:, 1]]) <= length
     edges, length = edges[near], length[near]
     t_points, t_triangles = solid.points, solid.triangles
     if len(edges):
         middle = 0.5 * (points[edges[:, 0]] + points[edges[:, 1]])
-        e, t = _pairs_within(middle, 0.5 * length + solid.triangle_radius, solid.triangle_centroids)
+        e, t = pairs_within(middle, 0.5 * length + solid.triangle_radius, solid.triangle_centroids)
         tri = t_triangles[t]
         start, end = points[edges[e, 0]], points[edges[e, 1]]
-        if _segments_cross_triangles(start, end, *(t_points[tri[:, k]] for k in range(3))).any():
+        if segments_cross_triangles(start, end, *(t_points[tri[:, k]] for k in range(3))).any():
             return True
     # Tumour edges through surface triangles that come near the tumour's box.
     candidates = triangles[np.any(close, axis=1)]
@@ -369,14 +167,14 @@ def _surface_crosses(points, triangles, lower, longest, solid: _Solid) -> bool:
     s_radius = np.linalg.norm(points[s_triangles] - s_centroids[:, None], axis=2).max(axis=1)
     t_edges = solid.edges
     middle = 0.5 * (t_points[t_edges[:, 0]] + t_points[t_edges[:, 1]])
-    s, e = _pairs_within(s_centroids, s_radius + 0.5 * solid.longest_edge, middle)
+    s, e = pairs_within(s_centroids, s_radius + 0.5 * solid.longest_edge, middle)
     tri = s_triangles[s]
     start, end = t_points[t_edges[e, 0]], t_points[t_edges[e, 1]]
-    return bool(_segments_cross_triangles(start, end, *(points[tri[:, k]] for k in range(3))).any())
+    return bool(segments_cross_triangles(start, end, *(points[tri[:, k]] for k in range(3))).any())
 
 
 def _in_liver_surface(surface, liver) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
-    surface, points, triangles = _triangle_mesh(surface, "the resection surface")
+    surface, points, triangles = triangle_mesh(surface, "the resection surface")
     if liver is None:
         return surface, points, triangles
     clipped = clip_inside(surface, liver)
@@ -408,18 +206,26 @@ def safety_margins(surface, tumours, *, liver=None, threshold_mm: float = 10.0) 
     threshold_mm = float(threshold_mm)
     if not np.isfinite(threshold_mm) or threshold_mm < 0:
         raise InputError(f"threshold_mm must be a non-negative number, got {threshold_mm}")
-    tumour_list = _mesh_list(tumours, "tumours")
+    tumour_list = mesh_list(tumours, "tumours")
     if not tumour_list:
         raise InputError("no tumour given: a safety margin needs at least one closed tumour surface")
     _, points, triangles = _in_liver_surface(surface, liver)
-    areas, longest = _triangle_areas(points, triangles)
+    areas, longest = triangle_areas(points, triangles)
     return [
-        _margin(number, points, triangles, areas, longest, _Solid(mesh, f"tumour {number + 1}"), threshold_mm)
+        _margin(
+            number,
+            points,
+            triangles,
+            areas,
+            longest,
+            ClosedSurface(mesh, f"tumour {number + 1}"),
+            threshold_mm,
+        )
         for number, mesh in enumerate(tumour_list)
     ]
 
 
-def _margin(number, points, triangles, areas, longest, solid: _Solid, threshold_mm: float) -> Margin:
+def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, threshold_mm: float) -> Margin:
     total_area = float(areas.sum())
     # The distance to the tumour's box bounds the distance from below: points farther than
     # both the threshold and an upper bound of the minimum cannot matter, so the rest of
@@ -433,7 +239,7 @@ def _margin(number, points, triangles, areas, longest, solid: _Solid, threshold_
     lower = np.maximum(lower, box_distance[near])
     boxed = np.flatnonzero(box_distance[near] == 0)
     signed = np.full(len(near), np.nan)
-    signed[boxed] = _evaluate(solid.distance, near_points[boxed])
+    signed[boxed] = exact_signed(solid.distance, near_points[boxed])
     inside = boxed[signed[boxed] < 0]
     if len(inside):
         cut, best = True, int(inside[np.argmin(signed[inside])])
@@ -441,14 +247,14 @@ def _margin(number, points, triangles, areas, longest, solid: _Solid, threshold_
         # Candidates for the minimum: lower bound not above the best upper bound.
         best_upper = min(upper.min(), signed[boxed].min() if len(boxed) else np.inf)
         candidates = np.flatnonzero(np.isnan(signed) & (lower <= best_upper))
-        signed[candidates] = _evaluate(solid.distance, near_points[candidates])
+        signed[candidates] = exact_signed(solid.distance, near_points[candidates])
         best = int(np.nanargmin(signed))
         lower_all = box_distance.copy()
         lower_all[near] = lower
         cut = _surface_crosses(points, triangles, lower_all, longest, solid)
     # Below the threshold: decided by the bounds where they can, exactly elsewhere.
     undecided = np.flatnonzero(np.isnan(signed) & (lower < threshold_mm) & (upper >= threshold_mm))
-    signed[undecided] = _evaluate(solid.distance, near_points[undecided])
+    signed[undecided] = exact_signed(solid.distance, near_points[undecided])
     below = np.zeros(len(points), bool)
     below[near] = np.where(np.isnan(signed), upper < threshold_mm, signed < threshold_mm)
     penetration = float(max(0.0, -signed[best])) if cut else 0.0
@@ -491,12 +297,12 @@ def margin_map(
         for the usual colouring: red below the margin, yellow in the band (see
         :func:`risk_colours`).
     """
-    surface, points, _ = _triangle_mesh(surface, "the resection surface")
-    tumour_list = _mesh_list(tumours, "tumours")
+    surface, points, _ = triangle_mesh(surface, "the resection surface")
+    tumour_list = mesh_list(tumours, "tumours")
     distance = np.full(len(points), np.inf)
     for number, mesh in enumerate(tumour_list):
-        solid = _Solid(mesh, f"tumour {number + 1}")
-        distance = np.minimum(distance, _evaluate(solid.distance, points))
+        solid = ClosedSurface(mesh, f"tumour {number + 1}")
+        distance = np.minimum(distance, exact_signed(solid.distance, points))
     risk = np.zeros(len(points), np.uint8)
     risk[distance < threshold_mm + uncertainty_mm] = 1
     risk[distance < threshold_mm] = 2
@@ -555,12 +361,12 @@ def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) 
             f"vessels must be a dict of name -> closed vtkPolyData, got {type(vessels).__name__}"
         )
     cut, points, _ = _in_liver_surface(surface, liver)
-    edge = _longest_edge(cut)
+    edge = longest_edge(cut)
     contacts: list[VesselContact] = []
     for name, mesh in vessels.items():
-        solid = _Solid(mesh, f"the {name} vessel")
+        solid = ClosedSurface(mesh, f"the {name} vessel")
         # Exact values where the clip interpolates (within an edge of the vessel).
-        section = _clip_by_values(cut, _signed(solid, points, edge))
+        section = clip_by_values(cut, signed_near(solid, points, edge))
         contacts.extend(_sections(str(name), section, min_area_mm2))
     return contacts
 
@@ -630,26 +436,3 @@ def contact_counts(contacts) -> dict[str, int]:
     for contact in contacts:
         counts[contact.vessel] = counts.get(contact.vessel, 0) + 1
     return counts
-
-
-def _edge_keys(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """Undirected edges as integer keys ``low * base + high``: unique keys and their counts."""
-    pairs = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    base = int(pairs.max()) + 1
-    keys, counts = np.unique(pairs[:, 0] * base + pairs[:, 1], return_counts=True)
-    return keys, counts, base
-
-
-def _triangle_areas(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, float]:
-    """Area of each triangle, and the longest edge of the mesh."""
-    # Coordinate by coordinate: much faster than gathering (m, 3, 3) corner arrays.
-    x, y, z = (np.ascontiguousarray(points[:, k]) for k in range(3))
-    i, j, k = (np.ascontiguousarray(triangles[:, c]) for c in range(3))
-    ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
-    vx, vy, vz = x[k] - x[i], y[k] - y[i], z[k] - z[i]
-    wx, wy, wz = vx - ux, vy - uy, vz - uz
-    area = 0.5 * np.sqrt((uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2)
-    squared = np.maximum(
-        np.maximum(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz), wx * wx + wy * wy + wz * wz
-    )
-    return area, float(np.sqrt(squared.max())) * (1 + 1e-9) if len(squared) else 0.0

@@ -1,0 +1,372 @@
+"""The resection surface as a gap-free barrier on a voxel grid (METHOD.md section 5).
+
+The surface's triangles are scan-converted along the three index axes of the grid: every
+crossing of a triangle with a segment joining two face-neighbour voxel centres marks one
+end of the segment. No face-connected path of unmarked voxels can then pass through the
+surface, at any surface orientation and any grid (origin, anisotropic spacing, oblique
+direction); the derivation is in docs/algorithms.md, "Volumetry". This module also knows,
+from the same crossings, which face steps the surface touches: the side of each barrier
+voxel and the detection of a growth that reached both sides follow from that.
+
+Indices are SimpleITK's (i, j, k); flat indices are numpy's C order of (k, j, i) arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import SimpleITK as sitk
+import vtk
+
+from .errors import InputError
+from .geometry import clean_triangulate, index_to_physical_matrix, physical_to_index, points_of, triangles_of
+
+__all__ = ["SurfaceCrossings", "surface_crossings", "barrier_mask"]
+
+
+#: For the scan along index axis a, the two other axes (b, c) in cyclic order, so that the
+#: 2D cross product in (b, c) is the a-component of the triangle's normal.
+_OTHER_AXES = ((1, 2), (2, 0), (0, 1))
+#: Barycentric slack of the inclusive point-in-triangle test (relative to the triangle),
+#: far above rounding: a lattice line on a shared edge or vertex is taken by every triangle.
+_BARYCENTRIC_SLACK = 1e-9
+#: A crossing this close (in voxels) to a voxel centre is on that centre.
+_ON_CENTRE = 1e-9
+#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory.
+_CHUNK = 2_000_000
+
+
+class SurfaceCrossings(NamedTuple):
+    """Crossings of a triangle mesh with the axis-aligned segments joining face-neighbour
+    voxel centres of a grid (continuous index space, one row per crossing).
+
+    Attributes
+    ----------
+    axis : (h,) int ndarray
+        Index axis of the segment: 0 = i, 1 = j, 2 = k (SimpleITK order).
+    index : (h, 3) float ndarray
+        The crossing point in continuous (i, j, k) indices.
+    sign : (h,) int ndarray
+        +1 when the triangle's normal (physical space, right-hand winding) points towards
+        increasing index along ``axis``, -1 otherwise.
+    on_centre : (h,) bool ndarray
+        The crossing is (within 1e-9 voxel) a voxel centre.
+    marked : (h, 3) int ndarray
+        The (i, j, k) voxel made barrier for this crossing: the centre itself when
+        ``on_centre``, else the segment's end on the positive side of the triangle.
+    """
+
+    axis: np.ndarray
+    index: np.ndarray
+    sign: np.ndarray
+    on_centre: np.ndarray
+    marked: np.ndarray
+
+
+def as_triangle_mesh(surface) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(surface, vtk.vtkPolyData):
+        raise InputError(
+            f"the resection surface must be a vtkPolyData triangle mesh, got {type(surface).__name__}"
+        )
+    try:
+        triangles = triangles_of(surface)
+    except InputError:
+        surface = clean_triangulate(surface)
+        triangles = triangles_of(surface)
+    points = points_of(surface)
+    if len(triangles) == 0:
+        raise InputError("the resection surface has no triangles")
+    if not np.all(np.isfinite(points)):
+        raise InputError("the resection surface has NaN or infinite coordinates")
+    return points, triangles
+
+
+def surface_crossings(
+    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False
+) -> SurfaceCrossings:
+    """Scan-convert triangles along the three index axes of a grid.
+
+    For every index axis a and every lattice line parallel to it (integer coordinates in
+    the two other axes, inside the grid), the points where the line pierces a triangle:
+    a 2D inclusive point-in-triangle test of the line's foot in the triangle's projection
+    along a, then barycentric interpolation of the a-coordinate. Triangles parallel to a
+    (zero projected area) are skipped for that axis only. This is the exact set of
+    segment-triangle crossings the barrier needs (docs/algorithms.md, "Volumetry").
+
+    Parameters
+    ----------
+    index_points : (n, 3) float ndarray
+        Mesh vertices in continuous (i, j, k) indices of the grid.
+    triangles : (m, 3) int ndarray
+    size : (3,) int
+        Grid size (n_i, n_j, n_k); lines and marked voxels outside it are dropped.
+    flip : bool
+        The index-to-physical map mirrors (negative determinant): flip the signs so that
+        they refer to the physical normal.
+    """
+    size = np.asarray(size, dtype=np.int64)
+    corners = index_points[triangles]  # (m, 3 vertices, 3 coords)
+    results = []
+    for axis, (b, c) in enumerate(_OTHER_AXES):
+        results.append(_scan_axis(corners, axis, b, c, size, -1 if flip else 1))
+    return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
+
+
+def _scan_axis(corners, axis, b, c, size, orientation):
+    pa, pb, pc = corners[:, :, axis], corners[:, :, b], corners[:, :, c]
+    e1b, e1c = pb[:, 1] - pb[:, 0], pc[:, 1] - pc[:, 0]
+    e2b, e2c = pb[:, 2] - pb[:, 0], pc[:, 2] - pc[:, 0]
+    area = e1b * e2c - e1c * e2b
+    scale = np.maximum(np.abs(e1b) + np.abs(e1c), np.abs(e2b) + np.abs(e2c))
+    slack = 1e-9 * scale + 1e-12
+    low_b = np.maximum(np.ceil(pb.min(axis=1) - slack), 0).astype(np.int64)
+    high_b = np.minimum(np.floor(pb.max(axis=1) + slack), size[b] - 1).astype(np.int64)
+    low_c = np.maximum(np.ceil(pc.min(axis=1) - slack), 0).astype(np.int64)
+    high_c = np.minimum(np.floor(pc.max(axis=1) + slack), size[c] - 1).astype(np.int64)
+    useful = (
+        (np.abs(area) > 1e-14 * scale**2)
+        & (high_b >= low_b)
+        & (high_c >= low_c)
+        & (pa.max(axis=1) >= -1.0)
+        & (pa.min(axis=1) <= size[axis])
+    )
+    kept = np.flatnonzero(useful)
+    count_c = high_c[kept] - low_c[kept] + 1
+    counts = (high_b[kept] - low_b[kept] + 1) * count_c
+    outputs = []
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(kept):
+        # Chunks of whole triangles holding about _CHUNK candidate lines.
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
+        chunk = kept[start:stop]
+        chunk_counts = counts[start:stop]
+        tri = np.repeat(np.arange(len(chunk)), chunk_counts)
+        offset = np.arange(len(tri)) - np.repeat(np.cumsum(chunk_counts) - chunk_counts, chunk_counts)
+        nc = count_c[start:stop][tri]
+        t_ids = chunk[tri]
+        line_b = low_b[t_ids] + offset // nc
+        line_c = low_c[t_ids] + offset % nc
+        qb = line_b - pb[t_ids, 0]
+        qc = line_c - pc[t_ids, 0]
+        inv = 1.0 / area[t_ids]
+        l1 = (qb * e2c[t_ids] - qc * e2b[t_ids]) * inv
+        l2 = (e1b[t_ids] * qc - e1c[t_ids] * qb) * inv
+        inside = (
+            (l1 >= -_BARYCENTRIC_SLACK) & (l2 >= -_BARYCENTRIC_SLACK) & (l1 + l2 <= 1.0 + _BARYCENTRIC_SLACK)
+        )
+        t_ids, line_b, line_c, l1, l2 = t_ids[inside], line_b[inside], line_c[inside], l1[inside], l2[inside]
+        t = pa[t_ids, 0] + l1 * (pa[t_ids, 1] - pa[t_ids, 0]) + l2 * (pa[t_ids, 2] - pa[t_ids, 0])
+        sign = np.where(area[t_ids] * orientation > 0, 1, -1).astype(np.int8)
+        nearest = np.rint(t)
+        on_centre = np.abs(t - nearest) <= _ON_CENTRE
+        floor = np.floor(t)
+        marked_a = np.where(on_centre, nearest, np.where(sign > 0, floor + 1, floor)).astype(np.int64)
+        valid = (marked_a >= 0) & (marked_a < size[axis])
+        index = np.empty((int(valid.sum()), 3))
+        index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
+        marked = np.empty((len(index), 3), dtype=np.int64)
+        marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
+        outputs.append(
+            (np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked)
+        )
+        start = stop
+    if not outputs:
+        return (
+            np.zeros(0, np.int8),
+            np.zeros((0, 3)),
+            np.zeros(0, np.int8),
+            np.zeros(0, bool),
+            np.zeros((0, 3), np.int64),
+        )
+    return tuple(np.concatenate([o[k] for o in outputs]) for k in range(5))
+
+
+def mirrors(image: sitk.Image) -> bool:
+    return bool(np.linalg.det(index_to_physical_matrix(image)[:3, :3]) < 0)
+
+
+def barrier_mask(surface: vtk.vtkPolyData, reference: sitk.Image) -> sitk.Image:
+    """The resection surface rasterised as a gap-free barrier on a grid.
+
+    A voxel is barrier when, for some crossing of the surface with a segment joining two
+    face-neighbour voxel centres, it is the segment's end on the positive side of the
+    crossed triangle (or the crossing is its centre). Every such segment then has a
+    barrier end, so no face-connected path of non-barrier voxels crosses the surface.
+
+    Parameters
+    ----------
+    surface : vtkPolyData
+        Triangle mesh in the reference's physical space (LPS, mm).
+    reference : SimpleITK.Image
+        Any 3D grid (origin, spacing, direction honoured).
+
+    Returns
+    -------
+    SimpleITK.Image of UInt8 (1 on barrier voxels) on the reference grid.
+    """
+    points, triangles = as_triangle_mesh(surface)
+    size = np.array(reference.GetSize(), dtype=np.int64)
+    crossings = surface_crossings(
+        physical_to_index(reference, points), triangles, size, flip=mirrors(reference)
+    )
+    array = np.zeros(size[::-1], dtype=np.uint8)
+    array[crossings.marked[:, 2], crossings.marked[:, 1], crossings.marked[:, 0]] = 1
+    mask = sitk.GetImageFromArray(array)
+    mask.CopyInformation(reference)
+    return mask
+
+
+class VoxelGrid:
+    """Flat-index arithmetic on the cropped working grid (numpy order k, j, i)."""
+
+    def __init__(self, size_ijk) -> None:
+        self.size = np.asarray(size_ijk, dtype=np.int64)
+        self.strides = np.array([1, self.size[0], self.size[0] * self.size[1]], dtype=np.int64)
+
+    def flat(self, ijk: np.ndarray) -> np.ndarray:
+        return ijk @ self.strides
+
+    def coords(self, flat: np.ndarray) -> np.ndarray:
+        k, rest = np.divmod(flat, self.strides[2])
+        j, i = np.divmod(rest, self.strides[1])
+        return np.stack([i, j, k], axis=-1)
+
+
+def segment_keys(lower_flat: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    return lower_flat * 3 + axis
+
+
+def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
+    """Keys (lower voxel * 3 + axis) of the segments touched by the surface, and for each
+    touched segment the sum of its crossings' signs (0: it grazes, entering and leaving)."""
+    axis = crossings.axis.astype(np.int64)
+    coordinate = np.floor(crossings.index[np.arange(len(axis)), axis]).astype(np.int64)
+    centre = crossings.on_centre
+    # A crossing on a centre touches the segments on both sides of that centre.
+    lower_a = np.concatenate(
+        [
+            coordinate[~centre],
+            crossings.marked[centre, axis[centre]] - 1,
+            crossings.marked[centre, axis[centre]],
+        ]
+    )
+    axes = np.concatenate([axis[~centre], axis[centre], axis[centre]])
+    rows = np.concatenate([np.flatnonzero(~centre), np.flatnonzero(centre), np.flatnonzero(centre)])
+    lower = crossings.marked[rows].copy()
+    lower[np.arange(len(rows)), axes] = lower_a
+    inside = (lower_a >= 0) & (lower_a <= grid.size[axes] - 2)
+    keys = segment_keys(grid.flat(lower[inside]), axes[inside])
+    signs = np.where(centre[rows[inside]], 0, crossings.sign[rows[inside]]).astype(np.int64)
+    unique, inverse = np.unique(keys, return_inverse=True)
+    return unique, np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
+
+
+def is_touched(keys: np.ndarray, hit_keys: np.ndarray) -> np.ndarray:
+    position = np.minimum(np.searchsorted(hit_keys, keys), max(len(hit_keys) - 1, 0))
+    return hit_keys[position] == keys if len(hit_keys) else np.zeros(len(keys), bool)
+
+
+def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int):
+    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key)."""
+    coordinate = grid.coords(flat)[:, axis] + step
+    valid = (coordinate >= 0) & (coordinate < grid.size[axis])
+    neighbour = flat + step * grid.strides[axis]
+    lower = np.minimum(flat, neighbour)
+    return neighbour, valid, segment_keys(lower, axis)
+
+
+def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys) -> tuple[np.ndarray, int]:
+    """Side of each barrier voxel: True for resected.
+
+    A barrier voxel lies on the side of the neighbours it reaches by a face step that the
+    surface does not cross (its centre and theirs are on the same side). A voxel whose
+    centre is on the surface (``on_surface``) has no side: it is resected when it touches
+    the resected side (ties never enlarge the remnant). Voxels whose every plain neighbour
+    is barrier take the side of their barrier neighbours, layer by layer; voxels with none
+    at all take the side opposite to the neighbours across the surface.
+    Returns the flags and the number of voxels whose plain neighbours disagree.
+    """
+    n = len(barrier_flat)
+    votes_resected = np.zeros(n, np.int64)
+    votes_remnant = np.zeros(n, np.int64)
+    across_resected = np.zeros(n, bool)
+    across_remnant = np.zeros(n, bool)
+    links_from, links_to = [], []
+    for axis in range(3):
+        for step in (-1, 1):
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour = np.where(valid, neighbour, 0)
+            in_liver = valid & liver[neighbour]
+            crossed = is_touched(key, hit_keys)
+            plain = in_liver & ~barrier[neighbour]
+            votes_resected += plain & ~crossed & grown[neighbour]
+            votes_remnant += plain & ~crossed & ~grown[neighbour]
+            across_resected |= plain & crossed & grown[neighbour]
+            across_remnant |= plain & crossed & ~grown[neighbour]
+            link = np.flatnonzero(in_liver & barrier[neighbour] & ~crossed)
+            links_from.append(link)
+            links_to.append(np.searchsorted(barrier_flat, neighbour[link]))
+    resected = votes_resected > votes_remnant
+    decided = (votes_resected + votes_remnant) > 0
+    conflicts = int(np.sum((votes_resected > 0) & (votes_remnant > 0) & ~on_surface))
+    resected[on_surface] = across_resected[on_surface] | (votes_resected[on_surface] > 0)
+    decided |= on_surface & (across_resected | across_remnant | decided)
+    source, target = np.concatenate(links_from), np.concatenate(links_to)
+    for _ in range(64):
+        open_links = ~decided[source] & decided[target]
+        if not open_links.any():
+            break
+        total = np.bincount(source[open_links], minlength=n)
+        yes = np.bincount(source[open_links], weights=resected[target[open_links]], minlength=n)
+        newly = total > 0
+        resected[newly] = 2 * yes[newly] > total[newly]
+        decided |= newly
+    rest = ~decided
+    resected[rest] = across_remnant[rest] & ~across_resected[rest]
+    return resected, conflicts
+
+
+def _walk_off_barrier(start, coordinate, grid, axis, step, barrier, hit_keys):
+    """From ``start``, step along ``axis`` (at most twice) while on barrier voxels, never
+    through a segment the surface touches. Returns the voxel reached and a validity mask."""
+    current, valid = start.copy(), np.ones(len(start), bool)
+    for _ in range(2):
+        on_barrier = valid & barrier[current]
+        following = current + step * grid.strides[axis]
+        coordinate_next = coordinate + step
+        inside = (coordinate_next >= 0) & (coordinate_next < grid.size[axis])
+        key = segment_keys(np.minimum(current, following), axis)
+        free = inside & ~is_touched(np.where(inside, key, 0), hit_keys)
+        move = on_barrier & free
+        valid &= ~on_barrier | free
+        current = np.where(move, following, current)
+        coordinate = np.where(move, coordinate_next, coordinate)
+    return current, valid & ~barrier[current]
+
+
+def leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown) -> np.ndarray:
+    """Rows of ``crossings`` where the grown region holds voxels on both sides: the nearest
+    non-barrier voxel before and after the crossing along its line."""
+    rows = np.flatnonzero(~crossings.on_centre)
+    leaks = []
+    for axis in range(3):
+        mine = rows[crossings.axis[rows] == axis]
+        lower_a = np.floor(crossings.index[mine, axis]).astype(np.int64)
+        inside = (lower_a >= 0) & (lower_a <= grid.size[axis] - 2)
+        mine, lower_a = mine[inside], lower_a[inside]
+        lower = crossings.marked[mine].copy()
+        lower[:, axis] = lower_a
+        lower_flat = grid.flat(lower)
+        position = np.searchsorted(hit_keys, segment_keys(lower_flat, axis))
+        transversal = hit_sums[np.minimum(position, len(hit_sums) - 1)] != 0
+        mine, lower_a, lower_flat = mine[transversal], lower_a[transversal], lower_flat[transversal]
+        below, ok_below = _walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, hit_keys)
+        above, ok_above = _walk_off_barrier(
+            lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, hit_keys
+        )
+        both = ok_below & ok_above & liver[below] & liver[above] & grown[below] & grown[above]
+        leaks.append(mine[both])
+    return np.concatenate(leaks)
