@@ -26,14 +26,13 @@ from collections.abc import Callable
 
 import numpy as np
 import slicer
-import vtk
 
 from liverplan import Case, LiverPlanError, ResectionPlan, plan_resection
 from liverplan.errors import InputError
-from liverplan.geometry import split_regions
 from liverplan.outputs import contour_polydata
 
 from . import adapters, display
+from . import inputs as input_nodes
 from .display import PlanNodes
 
 __all__ = ["PlanNodes", "ResectionPlanningSceneLogic", "ROLE_ATTRIBUTE", "PLAN_ROLE"]
@@ -82,110 +81,13 @@ class ResectionPlanningSceneLogic:
 
     # ----------------------------------------------------------------- inputs
     def add_case(self, case: Case, *, name: str | None = None) -> dict:
-        """Show a liverplan case in the scene (e.g. the phantom) and return its input nodes.
+        """Show a liverplan case in the scene (see :func:`LiverResectionPlanningLib.inputs.add_case`)."""
+        return input_nodes.add_case(self.scene, case, name=name)
 
-        The liver becomes a model, the tumours one model (each separate part one tumour),
-        the vessels a segmentation with one segment per vessel: the node kinds surgeons
-        usually bring; a case's labelmap becomes a labelmap volume. Returns
-        ``{"liver": node, "tumours": node, "vessels": node or None, "labelmap": node or None}``.
-        """
-        prefix = name or case.name
-        liver = self._new_model(f"{prefix} liver", case.liver, (0.85, 0.55, 0.45), opacity=0.35)
-        tumours = None
-        if case.tumours:
-            append = vtk.vtkAppendPolyData()
-            for tumour in case.tumours:
-                append.AddInputData(tumour)
-            append.Update()
-            tumours = self._new_model(f"{prefix} tumours", append.GetOutput(), (0.95, 0.85, 0.2))
-        vessels = None
-        if case.vessels:
-            vessels = self.scene.AddNewNodeByClass("vtkMRMLSegmentationNode", f"{prefix} vessels")
-            vessels.CreateDefaultDisplayNodes()
-            vessels.GetSegmentation().SetSourceRepresentationName("Closed surface")
-            for vessel, mesh in case.vessels.items():
-                vessels.AddSegmentFromClosedSurfaceRepresentation(
-                    adapters.ras_polydata(mesh), vessel, (0.3, 0.45, 0.9), vessel
-                )
-        labelmap = None
-        if case.liver_label is not None:
-            labelmap = self.scene.AddNewNodeByClass("vtkMRMLLabelMapVolumeNode", f"{prefix} labelmap")
-            adapters.update_volume_node_from_image(labelmap, case.liver_label)
-            labelmap.CreateDefaultDisplayNodes()
-        return {"liver": liver, "tumours": tumours, "vessels": vessels, "labelmap": labelmap}
-
-    def _new_model(self, name: str, polydata_lps, colour, *, opacity: float = 1.0):
-        node = self.scene.AddNewNodeByClass("vtkMRMLModelNode", name)
-        adapters.set_model_polydata(node, polydata_lps)
-        node.CreateDefaultDisplayNodes()
-        display = node.GetDisplayNode()
-        display.SetColor(*colour)
-        display.SetOpacity(opacity)
-        return node
-
-    def case_from_nodes(
-        self,
-        liver,
-        tumours=(),
-        vessels=(),
-        *,
-        liver_segment_id=None,
-        tumour_segment_ids=None,
-        vessel_segment_ids=None,
-        labelmap=None,
-        name: str | None = None,
-    ) -> Case:
-        """A :class:`liverplan.Case` (LPS) from scene nodes.
-
-        Parameters
-        ----------
-        liver : vtkMRMLModelNode or vtkMRMLSegmentationNode
-            With a segmentation, ``liver_segment_id`` names the liver segment (ID or name).
-        tumours, vessels : node or sequence of nodes
-            Model nodes (a model holding several separate tumours gives one tumour each),
-            or segmentation nodes with ``tumour_segment_ids`` / ``vessel_segment_ids``
-            (None: every segment except the liver's).
-        labelmap : vtkMRMLLabelMapVolumeNode, optional
-            Volumetry reference with liverplan's labels (0, 1 parenchyma, 2 + i tumours).
-        """
-        if liver is None:
-            raise InputError("choose the liver (a model or a segmentation) first")
-        if _is_segmentation(liver):
-            liver_mesh = adapters.polydata_from_segment(liver, _single_segment(liver, liver_segment_id))
-        else:
-            liver_mesh = adapters.polydata_from_model_node(liver)
-        tumour_meshes = []
-        for node in _as_list(tumours):
-            tumour_meshes += [
-                m for _, m in self._meshes_of(node, tumour_segment_ids, liver, liver_segment_id, split=True)
-            ]
-        vessel_meshes = {}
-        for node in _as_list(vessels):
-            vessel_meshes.update(self._meshes_of(node, vessel_segment_ids, liver, liver_segment_id))
-        label = adapters.image_from_volume_node(labelmap) if labelmap is not None else None
-        return Case(
-            name=name or liver.GetName(),
-            liver=liver_mesh,
-            tumours=tumour_meshes,
-            vessels=vessel_meshes,
-            liver_label=label,
-        )
-
-    def _meshes_of(self, node, segment_ids, liver, liver_segment_id, *, split: bool = False) -> list:
-        """(name, LPS mesh) pairs of a model node (split into its parts) or of segments."""
-        if _is_segmentation(node):
-            ids = adapters.segment_ids(node, segment_ids)
-            if node is liver:
-                ids = [s for s in ids if s != _single_segment(liver, liver_segment_id)]
-            segmentation = node.GetSegmentation()
-            return [
-                (segmentation.GetSegment(s).GetName(), adapters.polydata_from_segment(node, s)) for s in ids
-            ]
-        mesh = adapters.polydata_from_model_node(node)
-        parts = split_regions(mesh, min_volume_mm3=1.0) if split else [mesh]
-        return [
-            (node.GetName() + (f" {i + 1}" if len(parts) > 1 else ""), part) for i, part in enumerate(parts)
-        ]
+    def case_from_nodes(self, liver, tumours=(), vessels=(), **options) -> Case:
+        """A :class:`liverplan.Case` (LPS) from scene nodes (see
+        :func:`LiverResectionPlanningLib.inputs.case_from_nodes`)."""
+        return input_nodes.case_from_nodes(liver, tumours, vessels, **options)
 
     def place_reference_points(
         self, case: Case, line_node=None, *, camera_node=None, view_up=None, view_direction=None
@@ -275,7 +177,7 @@ class ResectionPlanningSceneLogic:
             labelmap = inputs.get("labelmap")
         plan_node.SetNodeReferenceID("liver", inputs["liver"].GetID())
         for role in ("tumours", "vessels"):
-            for node in _as_list(inputs.get(role, ())):
+            for node in input_nodes.as_list(inputs.get(role, ())):
                 plan_node.AddNodeReferenceID(role, node.GetID())
         for role, node in (
             ("referenceLine", reference_line),
@@ -530,29 +432,6 @@ class ResectionPlanningSceneLogic:
     def save_scene(self, path) -> None:
         """Save the scene as an .mrml file with every node's data written beside it."""
         adapters.save_scene(self.scene, path)
-
-
-def _as_list(nodes) -> list:
-    if nodes is None:
-        return []
-    if isinstance(nodes, (list, tuple)):
-        return [n for n in nodes if n is not None]
-    return [nodes]
-
-
-def _is_segmentation(node) -> bool:
-    return node is not None and node.IsA("vtkMRMLSegmentationNode")
-
-
-def _single_segment(segmentation_node, segment_id) -> str:
-    if segment_id is None:
-        ids = adapters.segment_ids(segmentation_node)
-        if len(ids) != 1:
-            raise InputError(
-                f"the segmentation '{segmentation_node.GetName()}' has {len(ids)} segments: choose the liver segment"
-            )
-        return ids[0]
-    return adapters.segment_ids(segmentation_node, [segment_id])[0]
 
 
 def _references(node, role: str) -> list:
