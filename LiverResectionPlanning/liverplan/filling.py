@@ -196,9 +196,9 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     2. Split the contour into four consecutive arcs at vertices chosen so that the arcs
        have (as nearly as the vertices allow) equal arc length. Among the quadruples (one
        per starting vertex) take the largest ``area * min_k sin(angle_k)`` of the corner
-       quadrilateral in the chart (area from its diagonals, angle_k its corner angles),
-       the first in contour order on ties: near-rectangular patches, barely dependent on
-       where the contour starts.
+       quadrilateral in the chart (area from its diagonals, angle_k its corner angles);
+       ties go to the first corner lowest in world (x, y, z). Near-rectangular patches,
+       independent of where the contour starts.
     3. Interpolate each arc by a cubic B-spline (:func:`bspline_curve`; a lower degree
        when an arc has fewer than four points) and sample it at uniform parameters.
     4. Coons patch in the chart (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22)::
@@ -214,9 +214,10 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
        (:func:`liverplan.grids.untangle`: Thompson, Warsi & Mastin, *Numerical Grid
        Generation*, 1985, ch. 6; Gauss-Seidel sweeps with nested iteration); the height
        above the plane follows the same equations, so it becomes harmonic over the planar
-       domain. The continuous Winslow map never folds; a boundary notch narrower than the
-       grid spacing can leave folded cells, counted in ``folded_cells`` (and logged).
-       Untangling is skipped when the contour is not simple in its mean plane.
+       domain. The continuous Winslow map never folds; cells still folded at a sharp
+       reentrant corner are repaired by local optimisation of their vertices. Any fold
+       left is counted in ``folded_cells`` (and logged); untangling is skipped when the
+       contour is not simple in its mean plane.
     6. Map back: plane chart to 3D, or stereographic chart onto the sphere (every grid
        point on it exactly; on a contour lying on the sphere the boundary stays on the
        contour).
@@ -273,8 +274,8 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
         folded, untangled = grids.folded_cells(flat), True
     if folded:
         logger.warning(
-            "the filled grid has %d folded cells (of %d) at a notch of the contour narrower than the "
-            "grid spacing; a coarser grid shape or a smoother contour avoids it",
+            "the filled grid still has %d folded cells (of %d) near a sharp notch of the contour; "
+            "a smoother contour (a lower EFA power) avoids it",
             folded,
             (n1 - 1) * (n2 - 1),
         )
@@ -409,9 +410,12 @@ def _split_corners(points: np.ndarray, flat: np.ndarray) -> np.ndarray:
     # 2ab); the smallest corner sine prefers the near-rectangular split, whose corner
     # cells are the least skewed.
     score = area * sines.min(axis=1)
-    # Tolerance so that symmetric contours (all starts equal up to rounding) pick the
-    # first start deterministically.
-    best = int(np.flatnonzero(score >= score.max() * (1.0 - 1e-9))[0])
+    # Rotations of one quadruple, and the starts of a symmetric contour, tie up to
+    # rounding: the tie goes to the first corner lowest in world x, then y, then z, so
+    # the choice does not depend on where the contour starts.
+    tied = np.flatnonzero(score >= score.max() * (1.0 - 1e-9))
+    first_corners = points[offsets[tied, 0]]
+    best = tied[np.lexsort(first_corners.T[::-1])[0]]
     return offsets[best]
 
 

@@ -16,6 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 import vtk
+from scipy.optimize import minimize
 from vtk.util import numpy_support
 
 from .geometry import polydata_from_arrays
@@ -132,7 +133,9 @@ def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
     Gauss-Seidel needs of the order of n^2 sweeps on an n x n grid but a handful once
     started from the interpolated coarser solution, so grids are halved down to about
     12 x 12, solved there from a Coons patch, and each finer grid starts from the
-    bilinear interpolation of the coarser one (nested iteration).
+    bilinear interpolation of the coarser one (nested iteration). At a sharp reentrant
+    corner of the boundary the discrete solution can keep a few folded cells; their
+    vertices are then moved one by one by local optimisation (see ``_repair_folds``).
 
     Parameters
     ----------
@@ -161,6 +164,58 @@ def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
             flat = _refine(flat, level_shape)
             flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = c0, c1, d0, d1
         flat = _winslow_sweeps(flat)
+    if folded_cells(flat):
+        flat = _repair_folds(flat)
+    return flat
+
+
+def _corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
+    """Corner cross products (n1 - 1, n2 - 1, 4) of every cell, signed by the orientation."""
+    x, y = flat[..., 0], flat[..., 1]
+    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
+    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
+    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
+    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
+    corners = [abx * ady - aby * adx, abx * bcy - aby * bcx, dcx * bcy - dcy * bcx, dcx * ady - dcy * adx]
+    return sign * np.stack(corners, axis=-1)
+
+
+def _repair_folds(flat: np.ndarray, rounds: int = 10) -> np.ndarray:
+    """Move the interior vertices of folded cells, one at a time, until no cell folds.
+
+    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
+    2000): each vertex is placed where the worst of its four cells is best, measured by
+    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
+    and oriented, see :func:`folded_cells`), by Nelder-Mead from its current position.
+    Moves are only kept when they improve; further coordinates (a height) stay.
+    """
+    flat = flat.copy()
+    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
+    n1, n2 = flat.shape[:2]
+    for _ in range(rounds):
+        jacobians = _corner_jacobians(flat, sign)
+        folded = np.count_nonzero(jacobians > 0, axis=-1) < 3
+        if not folded.any():
+            break
+        scale = float(np.median(np.abs(jacobians)))
+        cell_i, cell_j = np.nonzero(folded)
+        vertices = sorted({(i + a, j + b) for i, j in zip(cell_i, cell_j) for a in (0, 1) for b in (0, 1)})
+        for i, j in vertices:
+            if not (0 < i < n1 - 1 and 0 < j < n2 - 1):
+                continue  # boundary vertices stay on the contour
+            patch = flat[i - 1 : i + 2, j - 1 : j + 2].copy()
+
+            def worst(position, patch=patch, scale=scale):
+                patch[1, 1, :2] = position
+                return -float(np.sort(_corner_jacobians(patch, sign), axis=-1)[..., 1].min()) / scale
+
+            start = flat[i, j, :2].copy()
+            step = 0.3 * float(np.linalg.norm(flat[i + 1, j, :2] - flat[i - 1, j, :2]))
+            simplex = [start, start + [step, 0.0], start + [0.0, step]]
+            options = {"initial_simplex": simplex, "xatol": 1e-6 * step, "fatol": 1e-9, "maxiter": 200}
+            result = minimize(worst, start, method="Nelder-Mead", options=options)
+            if result.fun < worst(start):
+                flat[i, j, :2] = result.x
     return flat
 
 
