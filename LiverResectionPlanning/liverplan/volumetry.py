@@ -34,6 +34,7 @@ from .barrier import (
     as_triangle_mesh,
     assign_sides,
     barrier_mask,
+    extend_edges,
     hit_segments,
     leak_crossings,
     mirrors,
@@ -210,7 +211,9 @@ def _tumour_name(identifier: int, first_mesh_id: int, liver_value: int) -> str:
     return f"tumour {identifier - liver_value} (label {identifier})"
 
 
-def resection_volumes(liver_label, surface, *, tumours=None, seeds=None, liver_value: int = 1) -> Volumetry:
+def resection_volumes(
+    liver_label, surface, *, tumours=None, seeds=None, liver_value: int = 1, edge_extension_mm: float = 0.0
+) -> Volumetry:
     """Resected and remnant volumes of the liver cut by a resection surface.
 
     Parameters
@@ -231,6 +234,12 @@ def resection_volumes(liver_label, surface, *, tumours=None, seeds=None, liver_v
         starts from every tumour; no click needed).
     liver_value : int
         Parenchyma label.
+    edge_extension_mm : float
+        Continue the surface beyond its edge by this much (tangentially, see
+        :func:`liverplan.barrier.extend_edges`) before rasterising it. A surface fitted to
+        a contour on the liver surface has its edge on the liver surface only up to the
+        fit's error (tenths of a millimetre); 1-2 voxels of extension let it cut through
+        the voxelised liver. 0 (the default) uses the surface as given.
 
     Returns
     -------
@@ -251,6 +260,9 @@ def resection_volumes(liver_label, surface, *, tumours=None, seeds=None, liver_v
     """
     _check_label(liver_label, liver_value)
     points, triangles = as_triangle_mesh(surface)
+    if not np.isfinite(edge_extension_mm) or edge_extension_mm < 0:
+        raise InputError(f"edge_extension_mm must be a non-negative number, got {edge_extension_mm}")
+    points, triangles = extend_edges(points, triangles, float(edge_extension_mm))
     full = sitk.GetArrayViewFromImage(liver_label)
     box = _liver_box(full, liver_value)
     offset = np.array([s.start for s in box[::-1]], dtype=np.int64)

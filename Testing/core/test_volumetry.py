@@ -252,6 +252,48 @@ def test_a_small_gap_at_the_boundary_still_leaks():
         resection_volumes(case.labelmap(), sphere_cap((40.0, 0.0, 0.0), 20.0, (-1, 0, 0), np.radians(100.0)))
 
 
+def test_edge_extension_closes_a_gap_at_the_liver_boundary(ellipsoid_1mm):
+    # The section at x = 4.37 reaches |y| = 44.9 mm: a 2 x 43 mm patch misses it by 1.9 mm.
+    short = plane_patch((4.37, 0, 0), (-1, 0, 0), 43.0, 41)
+    with pytest.raises(ResectionLeakError):
+        resection_volumes(ellipsoid_1mm, short)
+    extended = resection_volumes(ellipsoid_1mm, short, edge_extension_mm=3.0)
+    liver = sitk.GetArrayFromImage(ellipsoid_1mm) >= 1
+    assert np.array_equal(
+        mask_array(extended.resected_mask), liver & (voxel_centres(ellipsoid_1mm)[..., 0] > 4.37)
+    )
+    with pytest.raises(InputError, match="edge_extension_mm"):
+        resection_volumes(ellipsoid_1mm, short, edge_extension_mm=-1.0)
+
+
+def test_fitted_bezier_patch_cuts_through_with_a_small_edge_extension():
+    """The pipeline's surface: spherical contour, EFA, filling conformed to the sphere,
+    Bezier fit. Its edge lies on the liver surface only up to the fit (tenths of a mm), so
+    the bare patch leaks at 1 mm voxels; 1 mm of extension closes it, and the result is
+    the liver inside the extraction sphere (the patch approximates that sphere)."""
+    from liverplan import contour, efa, filling, surface
+
+    case = phantom.ellipsoid_case(vessels=False)
+    tumour_centre = np.asarray(case.truth["tumour_centres_mm"][0])
+    _, external = contour.initial_reference_points(case.liver, case.tumours)
+    internal = tumour_centre + 0.9 * (case.truth["center_mm"] - tumour_centre)
+    loop = contour.spherical_contour(case.liver, internal, external, mode="cut")
+    smooth = efa.fit(loop.points, power=0.9999).resample(100)
+    sphere = filling.Sphere(tuple(loop.sphere_center), float(loop.sphere_radius_mm))
+    grid = filling.fill_contour(smooth, shape=(50, 50), conform=sphere)
+    mesh = surface.fit_bezier(grid).orient_towards(tumour_centre).mesh(resolution=(200, 200))
+    label = case.labelmap()
+    with pytest.raises(ResectionLeakError):
+        resection_volumes(label, mesh)
+    one, two = (resection_volumes(label, mesh, edge_extension_mm=e) for e in (1.0, 2.0))
+    assert one.resected_voxels == two.resected_voxels
+    liver = sitk.GetArrayFromImage(label) >= 1
+    in_sphere = liver & (
+        np.linalg.norm(voxel_centres(label) - loop.sphere_center, axis=-1) < loop.sphere_radius_mm
+    )
+    assert abs(one.resected_voxels / in_sphere.sum() - 1) < 0.001
+
+
 def test_surface_that_misses_the_liver_is_refused(ellipsoid_1mm):
     with pytest.raises(ResectionLeakError, match="does not pass through the liver"):
         resection_volumes(ellipsoid_1mm, plane_patch((0, 0, 42.0), (0, 0, 1), 100.0, 11))
