@@ -19,6 +19,7 @@ import vtk
 from scipy.optimize import minimize
 from vtk.util import numpy_support
 
+from .errors import InputError
 from .geometry import polydata_from_arrays
 
 __all__ = [
@@ -31,12 +32,15 @@ __all__ = [
     "grid_triangles",
     "grid_tcoords",
     "grid_mesh",
+    "grid_mesh_views",
     "grid_normals",
 ]
 
 #: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
 #: excite oscillations on badly folded grids) and the sweep limit per grid level.
 UNTANGLE_RELAXATION = 1.5
+#: Name of the field data array of a grid mesh holding its (count_u, count_v).
+GRID_SHAPE_ARRAY = "GridShape"
 UNTANGLE_MAX_SWEEPS = 200
 
 
@@ -316,7 +320,8 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
 
     Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
     :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
-    are allocated, not initialised.
+    are allocated, not initialised. The field data array "GridShape" holds
+    ``(count_u, count_v)``.
 
     Returns
     -------
@@ -337,8 +342,50 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
     tcoords = vtk.vtkDoubleArray()
     tcoords.DeepCopy(tcoords_template)
     polydata.GetPointData().SetTCoords(tcoords)
+    grid_shape = vtk.vtkIntArray()
+    grid_shape.SetName(GRID_SHAPE_ARRAY)
+    grid_shape.InsertNextValue(count_u)
+    grid_shape.InsertNextValue(count_v)
+    polydata.GetFieldData().AddArray(grid_shape)
     shape = (count_u, count_v, 3)
     return polydata, points.reshape(shape), normals.reshape(shape)
+
+
+def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
+    """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
+
+    Lets a displayed mesh be updated in place (no allocation) after an edit.
+
+    Raises
+    ------
+    InputError
+        If the mesh is not a ``count_u x count_v`` grid mesh with float64 points and normals.
+    """
+    points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
+    normals = polydata.GetPointData().GetNormals() if points is not None else None
+    recorded = polydata.GetFieldData().GetArray(GRID_SHAPE_ARRAY) if points is not None else None
+    count = count_u * count_v
+    if (
+        points is None
+        or recorded is None
+        or recorded.GetNumberOfTuples() != 2
+        or (recorded.GetValue(0), recorded.GetValue(1)) != (count_u, count_v)
+        or normals is None
+        or points.GetNumberOfPoints() != count
+        or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
+        or points.GetData().GetDataType() != vtk.VTK_DOUBLE
+        or normals.GetDataType() != vtk.VTK_DOUBLE
+        or normals.GetNumberOfComponents() != 3
+    ):
+        raise InputError(
+            f"the mesh to update is not a {count_u} x {count_v} surface mesh made by mesh(): "
+            "mesh with the same resolution first, or leave 'into' out"
+        )
+    shape = (count_u, count_v, 3)
+    return (
+        numpy_support.vtk_to_numpy(points.GetData()).reshape(shape),
+        numpy_support.vtk_to_numpy(normals).reshape(shape),
+    )
 
 
 def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.ndarray) -> None:

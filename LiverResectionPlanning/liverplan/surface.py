@@ -39,7 +39,7 @@ from .bspline import (
 )
 from .errors import InputError
 from .geometry import as_points
-from .grids import grid_mesh, grid_normals
+from .grids import grid_mesh, grid_mesh_views, grid_normals
 
 __all__ = [
     "BezierSurface",
@@ -171,13 +171,18 @@ class _TensorProductSurface:
         with np.errstate(invalid="ignore", divide="ignore"):
             return (cross / norm[..., None]).reshape(shape + (3,))
 
-    def mesh(self, resolution=(200, 200)) -> vtk.vtkPolyData:
+    def mesh(self, resolution=(200, 200), *, into: vtk.vtkPolyData | None = None) -> vtk.vtkPolyData:
         """Triangulated sampling of the surface for display, volumetry and margins.
 
         Parameters
         ----------
         resolution : (int, int)
             Samples ``(R_u, R_v)`` at uniform parameters, each at least 2.
+        into : vtkPolyData, optional
+            A mesh made by ``mesh`` at the same resolution (of this or another surface) to
+            update in place: its points and normals are overwritten and marked modified,
+            nothing is allocated. This is the fast path for interactive edits of a
+            displayed surface.
 
         Returns
         -------
@@ -187,16 +192,23 @@ class _TensorProductSurface:
             module sign convention) and texture coordinates ("TCoords", ``(u, v)``). At the
             patch corners, where a patch spanning a smooth contour has ``S_u`` and ``S_v``
             antiparallel, and wherever the analytic normal is undefined or opposes its
-            cell, the vertex takes the normal of its cell.
+            cell, the vertex takes the normal of its cell. Field data "GridShape" holds
+            ``(R_u, R_v)``. ``into`` when given.
         """
         count_u, count_v = int_pair(resolution, "resolution", minimum=2)
         bases = [self._uniform_basis(0, count_u, 0), self._uniform_basis(1, count_v, 0)]
         bases += [self._uniform_basis(0, count_u, 1), self._uniform_basis(1, count_v, 1)]
-        # Points and normals are written straight into the mesh's VTK arrays (no copies),
-        # which keeps an edit and re-mesh at 200 x 200 near a millisecond.
-        polydata, points, normals = grid_mesh(count_u, count_v)
+        # Points and normals are written straight into the mesh's VTK arrays (no copies).
+        if into is None:
+            polydata, points, normals = grid_mesh(count_u, count_v)
+        else:
+            polydata, (points, normals) = into, grid_mesh_views(into, count_u, count_v)
         _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
         grid_normals(points, du, dv, out=normals)
+        if into is not None:
+            polydata.GetPoints().Modified()
+            polydata.GetPointData().GetNormals().Modified()
+            polydata.Modified()
         return polydata
 
     def with_control_point(self, i: int, j: int, position):

@@ -289,6 +289,25 @@ def test_mesh_samples_the_surface_with_normals_and_texture_coordinates():
     assert counts["non_manifold"] == 0 and counts["boundary"] == 2 * (39 + 29)
 
 
+def test_mesh_into_updates_a_displayed_mesh_in_place():
+    surface = BezierSurface(random_net((4, 4)))
+    displayed = surface.mesh((30, 20))
+    points_before = displayed.GetPoints().GetMTime()
+    edited = surface.with_control_point(2, 1, (0.0, 0.0, 0.0))
+    updated = edited.mesh((30, 20), into=displayed)
+    assert updated is displayed
+    assert displayed.GetPoints().GetMTime() > points_before
+    fresh = edited.mesh((30, 20))
+    np.testing.assert_array_equal(points_of(displayed), points_of(fresh))
+    np.testing.assert_array_equal(
+        vtk_to_numpy(displayed.GetPointData().GetNormals()), vtk_to_numpy(fresh.GetPointData().GetNormals())
+    )
+    with pytest.raises(InputError, match="same resolution"):
+        edited.mesh((20, 30), into=displayed)
+    with pytest.raises(InputError, match="same resolution"):
+        edited.mesh((30, 20), into=points_of(displayed))
+
+
 def test_mesh_rejects_bad_resolutions():
     surface = BezierSurface(random_net((4, 4)))
     for resolution in [(1, 10), (10, 1.5), "ab", None]:
