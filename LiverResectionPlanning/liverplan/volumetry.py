@@ -40,7 +40,7 @@ from .barrier import (
     mirrors,
     surface_crossings,
 )
-from .errors import InputError, InvalidPlanError, ResectionLeakError, TumourCutError
+from .errors import InputError, InvalidPlanError, ResectionLeakError
 from .geometry import as_points, index_to_physical, label_from_surface, physical_to_index
 
 __all__ = ["Volumetry", "resection_volumes", "barrier_mask", "surface_crossings", "SurfaceCrossings"]
@@ -75,7 +75,15 @@ class Volumetry:
     barrier_voxels : int
         Liver voxels the resection surface was rasterised into (then given to a side).
     warnings : tuple of str
-        Things the user should know that do not invalidate the numbers.
+        Things the user should know: a cut through a tumour (first), tumours left in the
+        remnant, a remnant below 30 %, barrier voxels with an ambiguous side.
+    cuts_tumour : bool
+        The surface passes between two tumour voxels: the plan is not valid. The volumes
+        are those of the two sides of the surface as given, the resected side being the
+        one holding each tumour's centre; the tumour voxels across the surface are counted
+        in the remnant (``tumour_in_remnant_ml``).
+    tumour_in_remnant_ml : float
+        Tumour volume on the remnant side (0 for a valid plan).
     """
 
     resected_ml: float
@@ -91,6 +99,8 @@ class Volumetry:
     seeds_used: np.ndarray
     barrier_voxels: int
     warnings: tuple[str, ...] = ()
+    cuts_tumour: bool = False
+    tumour_in_remnant_ml: float = 0.0
 
 
 def _check_label(liver_label, liver_value) -> None:
@@ -253,8 +263,6 @@ def resection_volumes(
     ResectionLeakError
         The growth reached both sides of the surface (it does not cut through the
         parenchyma), or the surface separates no remnant.
-    TumourCutError
-        The surface passes between two tumour voxels.
     InvalidPlanError
         The surface separates the tumours from each other (default seeds).
     """
@@ -292,7 +300,7 @@ def resection_volumes(
             "move the surface into the parenchyma"
         )
     hit_keys, hit_sums = hit_segments(crossings, grid)
-    _check_tumour_cut(hit_keys, grid, tumour_ids, first_mesh_id, liver_value, reference)
+    cut = _tumour_cut(hit_keys, grid, tumour_ids)
 
     barrier_label = largest_label + 1
     work = crop if barrier_label <= np.iinfo(crop.dtype).max else crop.astype(np.uint32)
@@ -304,7 +312,9 @@ def resection_volumes(
         grown = _grow(work, seed_flat, grid, lower, upper)
         groups = [seed_flat]
     else:
-        grown, seed_flat, groups = _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper)
+        grown, seed_flat, groups = _grow_from_tumours(
+            work, tumour_ids, barrier, grid, lower, upper, reseed=cut is None
+        )
 
     on_surface = np.isin(barrier_flat, grid.flat(crossings.marked[crossings.on_centre]))
     resected_barrier, conflicts = assign_sides(
@@ -337,7 +347,17 @@ def resection_volumes(
             "passes within a voxel of the parenchyma); they were given to the majority side"
         )
     missing_tumour = (tumour_ids > 0) & ~resected
-    if missing_tumour.any():
+    tumour_in_remnant_ml = int(missing_tumour.sum()) * voxel_ml
+    if cut is not None:
+        identifier, voxel = cut
+        point = index_to_physical(reference, grid.coords(np.array([voxel])).astype(float))[0]
+        warnings.insert(
+            0,
+            f"the resection surface passes through {_tumour_name(identifier, first_mesh_id, liver_value)} "
+            f"(near {_mm(point)}): {tumour_in_remnant_ml:.2f} ml of tumour lie on the remnant side. The plan is "
+            "not valid: move the surface outside the tumour",
+        )
+    elif missing_tumour.any():
         names = sorted(
             {_tumour_name(int(i), first_mesh_id, liver_value) for i in np.unique(tumour_ids[missing_tumour])}
         )
@@ -364,6 +384,8 @@ def resection_volumes(
         seeds_used=index_to_physical(liver_label, grid.coords(seed_flat) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),
+        cuts_tumour=cut is not None,
+        tumour_in_remnant_ml=tumour_in_remnant_ml,
     )
 
 
@@ -375,9 +397,10 @@ def _full_mask(flags: np.ndarray, shape, box, image: sitk.Image) -> sitk.Image:
     return mask
 
 
-def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper):
-    """Growth from every tumour: one seed per tumour first, then the tumour voxels the
-    growth missed (tumour islands not joined through parenchyma)."""
+def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper, *, reseed: bool):
+    """Growth from every tumour: one seed per tumour (its voxel nearest to its centroid),
+    then, when ``reseed`` (no tumour is cut), the tumour voxels the growth missed (tumour
+    islands joined to the rest only across the surface)."""
     candidates = (tumour_ids > 0) & ~barrier
     flat = np.flatnonzero(candidates)
     if len(flat) == 0:
@@ -395,26 +418,21 @@ def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper):
     seed_flat = np.array(seeds, dtype=np.int64)
     grown = _grow(work, seed_flat, grid, lower, upper)
     missed = flat[~grown[flat]]
-    if len(missed):
+    if reseed and len(missed):
         grown = grown | _grow(work, missed, grid, lower, upper)
         seed_flat = np.concatenate([seed_flat, missed])
     return grown, seed_flat, groups
 
 
-def _check_tumour_cut(hit_keys, grid, tumour_ids, first_mesh_id, liver_value, reference) -> None:
+def _tumour_cut(hit_keys, grid, tumour_ids) -> tuple[int, int] | None:
+    """(tumour id, voxel) where the surface passes between two tumour voxels, or None."""
     lower, axis = np.divmod(hit_keys, 3)
     upper = lower + grid.strides[axis]
-    both = (tumour_ids[lower] > 0) & (tumour_ids[upper] > 0)
-    if both.any():
-        where = np.flatnonzero(both)
-        name = _tumour_name(int(tumour_ids[lower[where[0]]]), first_mesh_id, liver_value)
-        point = index_to_physical(
-            reference, grid.coords(lower[where[len(where) // 2]])[None, :].astype(float)
-        )[0]
-        raise TumourCutError(
-            f"the resection surface passes through {name} (near {_mm(point)}): its margin is negative and the "
-            "volumes would be meaningless; move the surface outside the tumour"
-        )
+    both = np.flatnonzero((tumour_ids[lower] > 0) & (tumour_ids[upper] > 0))
+    if len(both) == 0:
+        return None
+    middle = lower[both[len(both) // 2]]
+    return int(tumour_ids[middle]), int(middle)
 
 
 def _check_tumours_together(

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from liverplan import phantom
-from liverplan.errors import InputError, InvalidPlanError, ResectionLeakError, TumourCutError
+from liverplan.errors import InputError, InvalidPlanError, ResectionLeakError
 from liverplan.geometry import index_to_physical, polydata_from_arrays
 from liverplan.margins import signed_distances
 from liverplan.volumetry import barrier_mask, resection_volumes
@@ -299,9 +299,20 @@ def test_surface_that_misses_the_liver_is_refused(ellipsoid_1mm):
         resection_volumes(ellipsoid_1mm, plane_patch((0, 0, 42.0), (0, 0, 1), 100.0, 11))
 
 
-def test_surface_through_the_tumour_is_refused(ellipsoid_1mm):
-    with pytest.raises(TumourCutError, match="passes through tumour 1"):
-        resection_volumes(ellipsoid_1mm, plane_patch((25.0, 0, 0), (-1, 0, 0), 90.0, 31))
+def test_surface_through_the_tumour_is_flagged(ellipsoid_1mm):
+    cut_x = 31.3  # through the tumour (centre x = 25, radius 10); its centre is on the -x side
+    result = resection_volumes(ellipsoid_1mm, plane_patch((cut_x, 0, 0), (1, 0, 0), 90.0, 31))
+    assert result.cuts_tumour
+    assert result.warnings[0].startswith("the resection surface passes through tumour 1")
+    array = sitk.GetArrayFromImage(ellipsoid_1mm)
+    across = (array == 2) & (voxel_centres(ellipsoid_1mm)[..., 0] > cut_x)
+    voxel_ml = np.prod(ellipsoid_1mm.GetSpacing()) / 1000.0
+    assert result.tumour_in_remnant_ml == pytest.approx(across.sum() * voxel_ml)
+    assert np.array_equal(
+        mask_array(result.resected_mask), (array >= 1) & (voxel_centres(ellipsoid_1mm)[..., 0] < cut_x)
+    )
+    valid = resection_volumes(ellipsoid_1mm, plane_patch((4.37, 0, 0), (-1, 0, 0), 80.0, 41))
+    assert not valid.cuts_tumour and valid.tumour_in_remnant_ml == 0.0
 
 
 def test_surface_between_two_tumours_needs_a_choice():
