@@ -326,7 +326,8 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
     Returns
     -------
     polydata : vtkPolyData
-    points, normals : (count_u, count_v, 3) float64 ndarray
+    points : (count_u, count_v, 3) float64 ndarray
+    normals : (count_u, count_v, 3) float32 ndarray
         Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
     """
     cells_template, tcoords_template = _mesh_templates(count_u, count_v)
@@ -337,9 +338,9 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
     cells = vtk.vtkCellArray()
     cells.DeepCopy(cells_template)
     polydata.SetPolys(cells)
-    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals")
+    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
     polydata.GetPointData().SetNormals(vtk_normals)
-    tcoords = vtk.vtkDoubleArray()
+    tcoords = vtk.vtkFloatArray()
     tcoords.DeepCopy(tcoords_template)
     polydata.GetPointData().SetTCoords(tcoords)
     grid_shape = vtk.vtkIntArray()
@@ -354,12 +355,14 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
 def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
     """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
 
+    The points are float64, the normals float32, as :func:`grid_mesh` makes them.
+
     Lets a displayed mesh be updated in place (no allocation) after an edit.
 
     Raises
     ------
     InputError
-        If the mesh is not a ``count_u x count_v`` grid mesh with float64 points and normals.
+        If the mesh is not a ``count_u x count_v`` grid mesh made by :func:`grid_mesh`.
     """
     points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
     normals = polydata.GetPointData().GetNormals() if points is not None else None
@@ -374,7 +377,7 @@ def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tu
         or points.GetNumberOfPoints() != count
         or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
         or points.GetData().GetDataType() != vtk.VTK_DOUBLE
-        or normals.GetDataType() != vtk.VTK_DOUBLE
+        or normals.GetDataType() != vtk.VTK_FLOAT
         or normals.GetNumberOfComponents() != 3
     ):
         raise InputError(
@@ -439,9 +442,9 @@ def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.nda
     length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
 
 
-def _new_vtk_array(tuples: int, components: int, name: str | None = None):
-    """A new vtkDoubleArray and a writeable numpy view of its memory (n, components)."""
-    array = vtk.vtkDoubleArray()
+def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):
+    """A new VTK array (float64 by default) and a writeable numpy view of its memory (n, components)."""
+    array = kind()
     array.SetNumberOfComponents(components)
     array.SetNumberOfTuples(tuples)
     if name:
@@ -451,12 +454,31 @@ def _new_vtk_array(tuples: int, components: int, name: str | None = None):
 
 @lru_cache(maxsize=16)
 def _mesh_templates(count_u: int, count_v: int):
-    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh."""
+    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh.
+
+    The cells use 32-bit storage and the texture coordinates float32: half the memory a
+    new mesh has to fill (its cost is mostly first touches of fresh pages).
+    """
     triangles = grid_triangles(count_u, count_v)
-    cells = polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys()
-    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v), deep=True)
+    if count_u * count_v >= 2**31:
+        return polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys(), _tcoords(
+            count_u, count_v
+        )
+    cells = vtk.vtkCellArray()
+    offsets = np.arange(0, triangles.size + 1, 3, dtype=np.int32)
+    cells.SetData(
+        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=vtk.VTK_TYPE_INT32),
+        numpy_support.numpy_to_vtk(
+            triangles.ravel().astype(np.int32), deep=True, array_type=vtk.VTK_TYPE_INT32
+        ),
+    )
+    return cells, _tcoords(count_u, count_v)
+
+
+def _tcoords(count_u: int, count_v: int) -> vtk.vtkFloatArray:
+    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v).astype(np.float32), deep=True)
     tcoords.SetName("TCoords")
-    return cells, tcoords
+    return tcoords
 
 
 @lru_cache(maxsize=16)

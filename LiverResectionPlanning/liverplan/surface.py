@@ -189,7 +189,8 @@ class _TensorProductSurface:
         vtkPolyData
             ``R_u * R_v`` points (index ``i * R_v + j`` at ``(u_i, v_j)``), ``2 (R_u - 1)
             (R_v - 1)`` triangles wound along the normal, point normals ("Normals", unit,
-            module sign convention) and texture coordinates ("TCoords", ``(u, v)``). At the
+            float32, module sign convention) and texture coordinates ("TCoords", ``(u, v)``,
+            float32). At the
             patch corners, where a patch spanning a smooth contour has ``S_u`` and ``S_v``
             antiparallel, and wherever the analytic normal is undefined or opposes its
             cell, the vertex takes the normal of its cell. Field data "GridShape" holds

@@ -266,14 +266,15 @@ def test_mesh_samples_the_surface_with_normals_and_texture_coordinates():
     tcoords = vtk_to_numpy(mesh.GetPointData().GetTCoords())
     np.testing.assert_allclose(tcoords[31], [u[1], v[1]])
     np.testing.assert_allclose(tcoords[-1], [1, 1])
-    normals = vtk_to_numpy(mesh.GetPointData().GetNormals())
-    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-12)
-    # Inside, the vertex normals are the analytic ones; on the boundary ring (where the
-    # patch corners degenerate) they may be their cell's instead.
+    normals = vtk_to_numpy(mesh.GetPointData().GetNormals()).astype(np.float64)
+    assert tcoords.dtype == np.float32 and normals.shape == (1200, 3)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
+    # Inside, the vertex normals are the analytic ones (to float32 rounding); on the
+    # boundary ring (where the patch corners degenerate) they may be their cell's instead.
     analytic = surface.normals(u, v, grid=True).reshape(40, 30, 3)
     normals = normals.reshape(40, 30, 3)
-    np.testing.assert_allclose(normals[1:-1, 1:-1], analytic[1:-1, 1:-1], atol=1e-12)
-    assert np.count_nonzero(np.linalg.norm(normals - analytic, axis=-1) > 1e-12) <= 8
+    np.testing.assert_allclose(normals[1:-1, 1:-1], analytic[1:-1, 1:-1], atol=1e-6)
+    assert np.count_nonzero(np.linalg.norm(normals - analytic, axis=-1) > 1e-6) <= 8
     normals = normals.reshape(-1, 3)
     # Triangles are wound along the normals of their vertices and form one open sheet
     # (next to the patch corners, where the surface turns fast, only on average).
