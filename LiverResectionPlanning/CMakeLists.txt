@@ -20,6 +20,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/contour.py
   liverplan/distance.py
   liverplan/efa.py
+  liverplan/extension.py
   liverplan/errors.py
   liverplan/filling.py
   liverplan/geometry.py

@@ -62,6 +62,9 @@ class PlanParameters:
         Control points per direction of B-spline / NURBS surfaces (default (6, 6)).
     mesh_resolution : (int, int)
         Samples of the surface mesh used for display, volumetry and margins.
+    extension_mm : float
+        The surface mesh goes on this far past its edge (:mod:`liverplan.extension`), so a
+        fitted edge that falls short of the liver boundary still separates the liver.
     spacing_mm : float or None
         Voxel size when the liver is voxelised from its mesh (None: the case's labelmap,
         else 1 mm).
@@ -82,6 +85,7 @@ class PlanParameters:
     degree: tuple[int, int] = (3, 3)
     n_control: tuple[int, int] | None = None
     mesh_resolution: tuple[int, int] = (200, 200)
+    extension_mm: float = 15.0
     spacing_mm: float | None = None
     margin_threshold_mm: float = 10.0
 
@@ -98,6 +102,8 @@ class PlanParameters:
             raise InputError(f"contour_points must be at least 8, got {self.contour_points}")
         if self.margin_threshold_mm < 0:
             raise InputError("margin_threshold_mm must not be negative")
+        if not 0 <= float(self.extension_mm) < 1000:
+            raise InputError(f"extension_mm must be between 0 and 1000 mm, got {self.extension_mm}")
         if self.spacing_mm is not None and not float(self.spacing_mm) > 0:
             raise InputError(f"spacing_mm must be positive, got {self.spacing_mm}")
         for name in ("grid", "degree", "mesh_resolution") + (("n_control",) if self.n_control else ()):
@@ -204,7 +210,8 @@ class ResectionPlan:
     def reevaluate(self, case: Case, *, progress: Progress | None = None) -> ResectionPlan:
         """Re-run mesh, volumetry, margins and vessel contacts on the current surface."""
         timer = _StageTimer(progress)
-        results = _evaluate(self.surface, case, self.parameters, timer)
+        sphere = _extension_sphere((self.p_internal, self.p_external), self.parameters)
+        results = _evaluate(self.surface, case, self.parameters, timer, sphere)
         changed = _changed_inputs(self.inputs, case)
         if changed:
             results["evaluation_warnings"] += (f"{_CASE_CHANGED}: {', '.join(changed)}",)
@@ -300,6 +307,24 @@ def _tumour_point(case: Case) -> np.ndarray:
     return np.mean([centre_of_mass(t) for t in case.tumours], axis=0)
 
 
+def _deepen_for_margin(p_internal, p_external, case: Case, margin_mm: float) -> tuple[np.ndarray, float]:
+    """Move P_I along the ray from P_E so that the sphere holds every tumour plus the margin.
+
+    METHOD.md 1a places P_I halfway between the tumour's and the liver's centres of mass,
+    which cuts through a large or central tumour; a plan that cuts the tumour is refused,
+    so the automatic placement starts from the nearest sphere that keeps the margin.
+    Returns the new P_I and how far it moved (0 when the paper's point already does).
+    """
+    from .geometry import points_of
+
+    radius = float(np.linalg.norm(p_internal - p_external))
+    needed = max(float(np.linalg.norm(points_of(t) - p_external, axis=1).max()) for t in case.tumours) + margin_mm
+    if needed <= radius:
+        return p_internal, 0.0
+    direction = (p_internal - p_external) / radius
+    return p_external + needed * direction, needed - radius
+
+
 def _fit_surface(grid, parameters: PlanParameters):
     from . import surface as surfaces
 
@@ -310,12 +335,37 @@ def _fit_surface(grid, parameters: PlanParameters):
     return surfaces.fit_bspline(grid, n_control=n_control, degree=parameters.degree, weights=weights)
 
 
-def _evaluate(surface, case: Case, parameters: PlanParameters, timer: _StageTimer) -> dict[str, Any]:
+def _surface_mesh(surface, parameters: PlanParameters, sphere) -> vtk.vtkPolyData:
+    """The surface's mesh with its skirt (:mod:`liverplan.extension`).
+
+    The skirt reaches at least twice the fit's largest deviation from the grid, since the
+    fitted edge can fall that far short of the contour on the liver surface.
+    """
+    from .extension import extend_grid_mesh
+
+    mesh = surface.mesh(resolution=parameters.mesh_resolution)
+    distance = parameters.extension_mm
+    if distance > 0:
+        distance = max(distance, 2.0 * float(getattr(surface, "fit_max_mm", 0.0) or 0.0))
+    return extend_grid_mesh(mesh, parameters.mesh_resolution, distance, sphere=sphere)
+
+
+def _extension_sphere(plan_or_points, parameters: PlanParameters):
+    """The extraction sphere the skirt follows (sphere method with conforming), or None."""
+    p_internal, p_external = plan_or_points
+    if parameters.method != "sphere" or not parameters.conform_to_sphere or p_internal is None:
+        return None
+    from .filling import Sphere
+
+    return Sphere(tuple(float(x) for x in p_external), float(np.linalg.norm(np.asarray(p_internal) - p_external)))
+
+
+def _evaluate(surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
     from . import margins as margin_stage
     from . import volumetry as volumetry_stage
 
-    mesh = timer.run("mesh", 0.05, surface.mesh, resolution=parameters.mesh_resolution)
+    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere)
     label = timer.run("labelmap", 0.1, case.labelmap, parameters.spacing_mm)
     volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
     margins = timer.run(
@@ -363,6 +413,7 @@ def plan_resection(
     degree: tuple[int, int] = (3, 3),
     n_control: tuple[int, int] | None = None,
     mesh_resolution: tuple[int, int] = (200, 200),
+    extension_mm: float = 15.0,
     spacing_mm: float | None = None,
     margin_threshold_mm: float = 10.0,
     progress: Progress | None = None,
@@ -376,7 +427,9 @@ def plan_resection(
     method : "sphere" or "curve"
         "sphere": the contour is where the sphere centred at ``p_external`` through
         ``p_internal`` meets the liver; both points are placed automatically from the
-        camera (``view_up``, ``view_direction``; default an anterior view) when not given.
+        camera (``view_up``, ``view_direction``; default an anterior view) when not given
+        (METHOD.md 1a, then P_I is moved deeper along the ray from P_E when that sphere
+        would not hold every tumour with ``margin_threshold_mm``: a planning warning says so).
         "curve": ``control_points`` (k, 3) of a closed curve on the liver.
     progress : callable(fraction, message), optional
         Called at the start of every stage.
@@ -404,7 +457,7 @@ def plan_resection(
         view_up=tuple(view_up), view_direction=tuple(view_direction), contour_points=contour_points,
         power=power, grid=tuple(grid), conform_to_sphere=conform_to_sphere, surface=surface,
         degree=tuple(degree), n_control=tuple(n_control) if n_control else None,
-        mesh_resolution=tuple(mesh_resolution), spacing_mm=spacing_mm,
+        mesh_resolution=tuple(mesh_resolution), extension_mm=extension_mm, spacing_mm=spacing_mm,
         margin_threshold_mm=margin_threshold_mm,
     )
     tumour_point = _tumour_point(case)
@@ -415,13 +468,21 @@ def plan_resection(
     if method == "sphere":
         if (p_internal is None) != (p_external is None):
             raise InputError("give both reference points (p_internal and p_external) or neither")
-        if p_internal is None:
+        automatic = p_internal is None
+        if automatic:
             p_internal, p_external = timer.run(
                 "reference points", 0.02, contours.initial_reference_points, case.liver, case.tumours,
                 view_up=parameters.view_up, view_direction=parameters.view_direction,
             )
         p_internal = np.asarray(p_internal, dtype=np.float64).reshape(3)
         p_external = np.asarray(p_external, dtype=np.float64).reshape(3)
+        if automatic:
+            p_internal, moved_mm = _deepen_for_margin(p_internal, p_external, case, parameters.margin_threshold_mm)
+            if moved_mm > 0:
+                warnings.append(
+                    f"the automatic internal point was moved {moved_mm:.1f} mm deeper so that the sphere holds "
+                    f"every tumour with the {parameters.margin_threshold_mm:g} mm margin"
+                )
         loop = timer.run(
             "contour", 0.1, contours.spherical_contour, case.liver, p_internal, p_external,
             mode=contour_mode, thickness_mm=band_thickness_mm,
@@ -441,7 +502,7 @@ def plan_resection(
     filled = timer.run("filling", 0.05, fill_contour, smooth, shape=parameters.grid, conform=sphere)
     fitted = timer.run("fit", 0.05, _fit_surface, filled, parameters)
     fitted = fitted.orient_towards(tumour_point)
-    results = _evaluate(fitted, case, parameters, timer)
+    results = _evaluate(fitted, case, parameters, timer, _extension_sphere((p_internal, p_external), parameters))
     return ResectionPlan(
         case_name=case.name,
         parameters=parameters,

@@ -19,11 +19,15 @@ def case():
 
 
 @pytest.fixture(scope="module")
-def plan(case):
+def planned(case):
     calls = []
     result = plan_resection(case, mesh_resolution=(80, 80), progress=lambda f, m: calls.append((f, m)))
-    result.progress_calls = calls  # noqa: B010 (frozen dataclass: stored only for the test below)
-    return result
+    return result, calls
+
+
+@pytest.fixture(scope="module")
+def plan(planned):
+    return planned[0]
 
 
 def test_plan_invariants(plan, case):
@@ -39,8 +43,8 @@ def test_plan_invariants(plan, case):
         assert stage in plan.timings
 
 
-def test_progress_is_called_per_stage_and_ends_at_one(plan):
-    fractions = [f for f, _ in plan.progress_calls]
+def test_progress_is_called_per_stage_and_ends_at_one(planned):
+    fractions = [f for f, _ in planned[1]]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0 and len(fractions) >= 8
 
 
