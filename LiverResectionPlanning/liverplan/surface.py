@@ -151,14 +151,17 @@ class _TensorProductSurface:
         """Unit normals ``S_u x S_v / |S_u x S_v|`` (see the module's sign convention).
 
         Where the normal is undefined (``S_u x S_v = 0``, e.g. at a collapsed edge) it is
-        taken slightly inside the parameter square, towards (0.5, 0.5).
+        taken slightly inside the parameter square, towards (0.5, 0.5); it is NaN only
+        where the surface has no tangent plane even there (a net collapsed to a curve).
         """
         u_in, v_in, shape = evaluation_params(u, v, grid=grid)
         _, du, dv = self._evaluate(u_in, v_in, grid=grid, derivatives=True)
         cross = np.cross(du, dv)
         norm = np.linalg.norm(cross, axis=-1)
-        scale = np.linalg.norm(du, axis=-1) * np.linalg.norm(dv, axis=-1)
-        bad = norm <= 1e-12 * np.maximum(scale, 1e-300)
+        length_u, length_v = np.linalg.norm(du, axis=-1), np.linalg.norm(dv, axis=-1)
+        # A derivative at rounding level (a collapsed edge) gives a cross product of noise.
+        size = max(float(np.ptp(self.control_points.reshape(-1, 3), axis=0).max()), 1e-300)
+        bad = (length_u <= 1e-9 * size) | (length_v <= 1e-9 * size) | (norm <= 1e-12 * length_u * length_v)
         if np.any(bad):
             uu, vv = np.meshgrid(u_in, v_in, indexing="ij") if grid else (u_in, v_in)
             uu, vv = uu.reshape(bad.shape)[bad], vv.reshape(bad.shape)[bad]

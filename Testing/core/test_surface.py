@@ -232,6 +232,17 @@ def test_rational_quadratic_reproduces_a_cylinder_exactly():
     np.testing.assert_allclose(normals, radial, atol=1e-12)
 
 
+def test_normals_at_a_collapsed_edge_come_from_just_inside():
+    # A cone-like patch: the whole row u = 0 is the apex, where S_v = 0.
+    control = random_net((4, 4), seed=31)
+    control[0] = control[0].mean(axis=0)
+    surface = BezierSurface(control)
+    v = np.linspace(0, 1, 7)
+    at_apex = surface.normals(np.zeros(7), v)
+    assert np.all(np.isfinite(at_apex))
+    np.testing.assert_allclose(at_apex, surface.normals(np.full(7, 1e-4), v), atol=1e-3)
+
+
 def test_planar_contour_gives_a_planar_surface_and_mesh():
     theta = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     flat = np.c_[45 * np.cos(theta), 25 * np.sin(theta) + 5 * np.cos(3 * theta), np.zeros(100)]
