@@ -78,7 +78,8 @@ def _pair(text: str) -> tuple[int, int]:
 EPILOGS = {
     "plan": """examples:
   liverplan plan case-a --out plans/case-a
-  liverplan plan case-a --out plans/case-a --pi -40,-180,-300 --pe -160,-180,-300
+  liverplan plan case-a --out plans/case-a --pi=-40,-180,-300 --pe=-160,-180,-300
+      (write --pi=X,Y,Z with "=" when X is negative)
   liverplan plan case-a --out plans/a-curve --curve drawn.mrk.json --surface bspline --n-control 6,6
   liverplan plan --liver liver.stl --tumour t1.stl --tumour t2.stl --out plans/x --json""",
     "demo": """examples:

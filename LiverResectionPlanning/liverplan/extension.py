@@ -42,6 +42,43 @@ def _loop_average(values: np.ndarray, *, window: int) -> np.ndarray:
     return sum(np.roll(values, shift, axis=0) for shift in range(-half, half + 1)) / window
 
 
+def _skirt_on_sphere(edge_points: np.ndarray, steps: np.ndarray, sphere, pole, contour) -> np.ndarray:
+    """Rings on the sphere: great circles from the pole through each edge vertex, continued.
+
+    Each great circle goes at least ``steps[-1]`` further and, when the contour is given,
+    past the contour in that direction (by the same 5 mm), so the skirt leaves the
+    spherical cut wherever the fitted edge fell short of it.
+    """
+    center = np.asarray(sphere.center)
+    axis = np.asarray(pole, dtype=np.float64) - center
+    axis /= np.linalg.norm(axis)
+    helper = np.eye(3)[np.argmin(np.abs(axis))]
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+
+    def polar(points):
+        radial = points - center
+        radial = radial / np.linalg.norm(radial, axis=1, keepdims=True)
+        return np.arccos(np.clip(radial @ axis, -1.0, 1.0)), np.arctan2(radial @ e2, radial @ e1)
+
+    angle, azimuth = polar(sphere.project(edge_points))
+    if np.any(angle < 1e-9):
+        raise InputError("the surface's edge passes through the internal point: cannot extend it")
+    end = angle + steps[-1] / sphere.radius
+    if contour is not None:
+        contour_angle, contour_azimuth = polar(np.asarray(contour, dtype=np.float64))
+        gap = np.abs(np.angle(np.exp(1j * (azimuth[:, None] - contour_azimuth[None, :]))))
+        # The contour's furthest angle within 15 degrees of azimuth (a star-shaped cut has one).
+        near = np.where(gap < np.radians(15.0), contour_angle[None, :], 0.0).max(axis=1)
+        end = np.maximum(end, near + 5.0 / sphere.radius)
+    end = np.minimum(end, np.pi * 0.999)  # past the antipode the circle would come back
+    fractions = steps / steps[-1]
+    angles = angle[None, :] + fractions[:, None] * (end - angle)[None, :]
+    directions = np.cos(azimuth)[:, None] * e1 + np.sin(azimuth)[:, None] * e2
+    return center + sphere.radius * (np.cos(angles)[..., None] * axis + np.sin(angles)[..., None] * directions[None])
+
+
 def extend_grid_mesh(
     mesh: vtk.vtkPolyData,
     resolution: tuple[int, int],
@@ -49,6 +86,8 @@ def extend_grid_mesh(
     *,
     rings: int = 4,
     sphere=None,
+    pole=None,
+    contour=None,
 ) -> vtk.vtkPolyData:
     """A surface mesh with a skirt of ``rings`` rows of triangles round its boundary.
 
@@ -63,9 +102,16 @@ def extend_grid_mesh(
     rings : int
         Rows of the skirt (its triangles stay close to the grid's own size).
     sphere : liverplan.filling.Sphere, optional
-        For a spherical cut (METHOD.md 1a): the skirt follows this sphere (each skirt point
-        projected radially onto it), so it leaves the liver exactly where the sphere does,
-        along the contour, whatever the angle between the surface and the liver there.
+        For a spherical cut (METHOD.md 1a): the skirt lies on this sphere, so it leaves the
+        liver exactly where the sphere does, along the contour, whatever the angle between
+        the surface and the liver there.
+    pole : (3,) float, optional
+        With ``sphere``: the point of the sphere inside the cut (P_I). Each edge vertex,
+        projected onto the sphere, moves along the great circle from the pole through it,
+        away from the pole: the direction that leaves the spherical cap.
+    contour : (m, 3) float, optional
+        With ``sphere`` and ``pole``: the resection contour; the skirt reaches 5 mm past it
+        in every direction (the fitted edge can fall far short of a wavy contour).
 
     Returns
     -------
@@ -100,7 +146,7 @@ def extend_grid_mesh(
     steps = np.arange(1, rings + 1) * (distance_mm / rings)
     skirt = edge_points[None, :, :] + steps[:, None, None] * outward[None, :, :]
     if sphere is not None:
-        skirt = sphere.project(skirt)
+        skirt = _skirt_on_sphere(edge_points, steps, sphere, pole, contour) if pole is not None else sphere.project(skirt)
     all_points = np.vstack([points, skirt.reshape(-1, 3)])
 
     loop = len(edge)

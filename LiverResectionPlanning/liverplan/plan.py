@@ -211,7 +211,7 @@ class ResectionPlan:
         """Re-run mesh, volumetry, margins and vessel contacts on the current surface."""
         timer = _StageTimer(progress)
         sphere = _extension_sphere((self.p_internal, self.p_external), self.parameters)
-        results = _evaluate(self.surface, case, self.parameters, timer, sphere)
+        results = _evaluate(self.surface, case, self.parameters, timer, sphere, self.p_internal, self.contour_points)
         changed = _changed_inputs(self.inputs, case)
         if changed:
             results["evaluation_warnings"] += (f"{_CASE_CHANGED}: {', '.join(changed)}",)
@@ -335,7 +335,7 @@ def _fit_surface(grid, parameters: PlanParameters):
     return surfaces.fit_bspline(grid, n_control=n_control, degree=parameters.degree, weights=weights)
 
 
-def _surface_mesh(surface, parameters: PlanParameters, sphere) -> vtk.vtkPolyData:
+def _surface_mesh(surface, parameters: PlanParameters, sphere, pole, contour) -> vtk.vtkPolyData:
     """The surface's mesh with its skirt (:mod:`liverplan.extension`).
 
     The skirt reaches at least twice the fit's largest deviation from the grid, since the
@@ -347,7 +347,9 @@ def _surface_mesh(surface, parameters: PlanParameters, sphere) -> vtk.vtkPolyDat
     distance = parameters.extension_mm
     if distance > 0:
         distance = max(distance, 2.0 * float(getattr(surface, "fit_max_mm", 0.0) or 0.0))
-    return extend_grid_mesh(mesh, parameters.mesh_resolution, distance, sphere=sphere)
+    return extend_grid_mesh(
+        mesh, parameters.mesh_resolution, distance, sphere=sphere, pole=pole, contour=contour
+    )
 
 
 def _extension_sphere(plan_or_points, parameters: PlanParameters):
@@ -360,12 +362,14 @@ def _extension_sphere(plan_or_points, parameters: PlanParameters):
     return Sphere(tuple(float(x) for x in p_external), float(np.linalg.norm(np.asarray(p_internal) - p_external)))
 
 
-def _evaluate(surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None) -> dict[str, Any]:
+def _evaluate(
+    surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None, pole=None, contour=None
+) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
     from . import margins as margin_stage
     from . import volumetry as volumetry_stage
 
-    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere)
+    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, case.labelmap, parameters.spacing_mm)
     volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
     margins = timer.run(
@@ -502,7 +506,8 @@ def plan_resection(
     filled = timer.run("filling", 0.05, fill_contour, smooth, shape=parameters.grid, conform=sphere)
     fitted = timer.run("fit", 0.05, _fit_surface, filled, parameters)
     fitted = fitted.orient_towards(tumour_point)
-    results = _evaluate(fitted, case, parameters, timer, _extension_sphere((p_internal, p_external), parameters))
+    sphere_of_cut = _extension_sphere((p_internal, p_external), parameters)
+    results = _evaluate(fitted, case, parameters, timer, sphere_of_cut, p_internal, smooth)
     return ResectionPlan(
         case_name=case.name,
         parameters=parameters,

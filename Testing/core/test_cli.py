@@ -64,20 +64,36 @@ def test_demo_runs_end_to_end(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.data
-def test_plan_and_reevaluate_real_case(tmp_path, case_a_dir):
+def test_plan_and_reevaluate_real_case(tmp_path, case_a_dir, case_a):
+    # The external point 60 mm from the tumour's centre along the paper's direction, the
+    # sphere just holding the tumour with a 10 mm margin: one loop on this liver.
+    from liverplan import contour
+
+    p_internal, p_external = contour.initial_reference_points(case_a.liver, case_a.tumours)
+    centre = geometry.centre_of_mass(case_a.tumours[0])
+    direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+    p_external = centre + 60.0 * direction
+    radius = np.linalg.norm(geometry.points_of(case_a.tumours[0]) - p_external, axis=1).max() + 10.0
+    p_internal = p_external - radius * direction
     out = tmp_path / "a"
-    result = run("plan", case_a_dir, "--out", out, "--json", "--no-render")
+    result = run(
+        "plan", case_a_dir, "--out", out, "--json", "--no-render", "--power", "0.99",
+        "--pi=" + ",".join(map(str, p_internal)), "--pe=" + ",".join(map(str, p_external)),
+    )
     assert result.returncode == EXIT_OK, result.stderr
     first = check_outputs(out)
     # Edit nothing, re-evaluate: identical numbers.
     again = run("reevaluate", out / "plan.json", "--case", case_a_dir, "--out", tmp_path / "b", "--json", "--no-render")
     assert again.returncode == EXIT_OK, again.stderr
     assert json.loads(again.stdout)["volumes"] == first["results"]["volumes"]
+    assert first["results"]["margins"][0]["min_mm"] > 5.0
+    assert not first["results"]["margins"][0]["cuts_tumour"]
 
 
 def test_exit_codes_and_messages(tmp_path, capsys):
-    assert main(["plan"]) == EXIT_INPUT
+    assert main(["plan", "--out", str(tmp_path / "o")]) == EXIT_INPUT
     assert "no case given" in capsys.readouterr().err
+    assert main(["plan"]) == EXIT_USAGE  # --out is required
     assert main(["frobnicate"]) == EXIT_USAGE
     assert main(["plan", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == EXIT_INPUT
     assert "not a folder" in capsys.readouterr().err
@@ -154,6 +170,7 @@ def test_a_surface_that_does_not_separate_the_liver_exits_4(small_case_dir, tmp_
     control = np.array(plan["surface"]["control_points"])
     centre = control.reshape(-1, 3).mean(axis=0)
     plan["surface"]["control_points"] = (centre + 0.3 * (control - centre)).tolist()  # a patch inside the liver
+    plan["parameters"]["extension_mm"] = 0.0  # and no skirt to carry it out of the liver
     (tmp_path / "edited.json").write_text(json.dumps(plan))
     capsys.readouterr()
     code = main(["reevaluate", str(tmp_path / "edited.json"), "--case", str(small_case_dir), "--out", str(tmp_path / "r"),
