@@ -108,10 +108,21 @@ class ClosedSurface:
         outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
         return np.sqrt(np.einsum("ij,ij->i", outside, outside))
 
-    def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper bounds of the unsigned distance of points to the surface."""
+    def bounds(self, points: np.ndarray, *, beyond: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the unsigned distance of points to the surface.
+
+        With ``beyond``, points provably farther than it get both bounds equal to it (the
+        KD-tree search then stops early: far queries are the slow ones).
+        """
         # Threads pay off only for large queries.
-        upper, _ = self.tree.query(points, workers=-1 if len(points) > 20000 else 1)
+        workers = -1 if len(points) > 20000 else 1
+        if np.isfinite(beyond):
+            upper, _ = self.tree.query(points, workers=workers, distance_upper_bound=beyond + self.corner_bound)
+            far = ~np.isfinite(upper)
+            lower = upper - self.corner_bound
+            lower[far] = upper[far] = beyond
+            return lower, upper
+        upper, _ = self.tree.query(points, workers=workers)
         return upper - self.corner_bound, upper
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
@@ -146,13 +157,58 @@ def signed_distances(points, closed_mesh: vtk.vtkPolyData, *, band_mm: float | N
     return signed_near(solid, points, band_mm)
 
 
-def signed_near(solid: ClosedSurface, points: np.ndarray, band_mm: float | None) -> np.ndarray:
+def signed_near(
+    solid: ClosedSurface, points: np.ndarray, band_mm: float | None, triangles: np.ndarray | None = None
+) -> np.ndarray:
+    """Signed distances, exact within ``band_mm`` of the surface; elsewhere a value of the
+    right sign whose magnitude is a lower bound above ``band_mm``.
+
+    With ``triangles`` (the points are the vertices of a mesh whose longest edge is at
+    most ``band_mm``), the sign of a far vertex comes from its mesh neighbours: an edge
+    that crosses the surface has both ends within its length of the crossing, so an edge
+    with a far end does not cross, and each connected set of far vertices has one sign,
+    that of any near vertex next to it. Only the near vertices are evaluated exactly.
+    """
     if band_mm is None:
         return exact_signed(solid.distance, points)
-    lower, _ = solid.bounds(points)
+    if triangles is None or len(triangles) == 0:
+        lower, _ = solid.bounds(points)
+    else:
+        # Just above the band: a lower bound for every far point, and a short search.
+        lower, _ = solid.bounds(points, beyond=band_mm * (1 + 1e-9) + 1e-9)
     values = lower.copy()
-    needed = solid.in_box(points) | (lower <= band_mm)
-    values[needed] = exact_signed(solid.distance, points[needed])
+    near = lower <= band_mm
+    if triangles is None or len(triangles) == 0:
+        needed = solid.in_box(points) | near
+        values[needed] = exact_signed(solid.distance, points[needed])
+        return values
+    values[near] = exact_signed(solid.distance, points[near])
+    far = ~near & solid.in_box(points)
+    if not far.any():
+        return values
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    far_edges = edges[far[edges[:, 0]] & far[edges[:, 1]]]
+    n = len(points)
+    graph = coo_matrix((np.ones(len(far_edges)), (far_edges[:, 0], far_edges[:, 1])), shape=(n, n))
+    _, component = connected_components(graph, directed=False)
+    # The sign of each far component: from a near neighbour, else one exact evaluation.
+    sign = {}
+    mixed = edges[far[edges[:, 0]] != far[edges[:, 1]]]
+    for a, b in mixed:
+        far_end, near_end = (a, b) if far[a] else (b, a)
+        if near[near_end]:
+            sign.setdefault(component[far_end], np.sign(values[near_end]) or 1.0)
+    far_index = np.flatnonzero(far)
+    components = component[far_index]
+    missing = [c for c in np.unique(components) if c not in sign]
+    for c in missing:
+        first = far_index[components == c][0]
+        sign[c] = np.sign(exact_signed(solid.distance, points[first : first + 1])[0]) or 1.0
+    lookup = np.array([sign[c] for c in components])
+    values[far_index] = lookup * lower[far_index]
     return values
 
 
@@ -162,7 +218,7 @@ def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.v
     surface, points, _ = triangle_mesh(surface, "the resection surface")
     solid = ClosedSurface(closed_mesh, "the liver surface")
     edge = longest_edge(surface)
-    return clip_by_values(surface, signed_near(solid, points, edge))
+    return clip_by_values(surface, signed_near(solid, points, edge, triangles_of(surface)))
 
 
 def longest_edge(surface: vtk.vtkPolyData) -> float:

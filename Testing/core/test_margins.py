@@ -274,3 +274,26 @@ def test_real_case_margin_equals_brute_force_and_meets_vessels(case_a):
         low, high = np.reshape(case_a.vessels[contact.vessel].GetBounds(), (3, 2)).T
         assert np.all(contact.centre_mm >= low - 1) and np.all(contact.centre_mm <= high + 1)
         assert 0.5 < contact.calibre_mm < 40.0 and contact.area_mm2 > 0
+
+
+def test_signed_distances_by_sign_propagation_equal_the_exact_ones():
+    """The mesh-connectivity shortcut of distance.signed_near: exact within the band,
+    the exact sign and a lower bound above the band elsewhere."""
+    from liverplan.distance import ClosedSurface, longest_edge, signed_near
+
+    liver = phantom.liver_like_case(resolution=96).liver
+    # A wavy sheet through the non-convex liver: parts inside, outside and in the groove.
+    u, v = np.meshgrid(np.linspace(-130, 130, 120), np.linspace(-100, 100, 90), indexing="ij")
+    sheet = np.stack([u, v, 25 + 20 * np.sin(u / 25) * np.cos(v / 30)], axis=-1).reshape(-1, 3)
+    from liverplan.grids import grid_triangles
+
+    mesh = polydata_from_arrays(sheet, grid_triangles(120, 90))
+    solid = ClosedSurface(liver, "liver")
+    band = longest_edge(mesh)
+    exact = signed_near(solid, sheet, None)
+    fast = signed_near(solid, sheet, band, triangles_of(mesh))
+    near = np.abs(exact) <= band
+    assert near.any() and (~near).any() and (exact < 0).any() and (exact > 0).any()
+    np.testing.assert_array_equal(np.sign(fast), np.sign(exact))
+    np.testing.assert_allclose(fast[near], exact[near], atol=1e-9)
+    assert np.all(np.abs(fast[~near]) > band) and np.all(np.abs(fast[~near]) <= np.abs(exact[~near]) + 1e-9)

@@ -1,0 +1,75 @@
+"""End-to-end planning: plan_resection, re-evaluation after an edit, and the cold command.
+
+The liver-case-a plan uses the sphere of Testing/core/test_cli.py (external point 60 mm
+from the tumour's centre along the paper's direction, the sphere holding the tumour with
+a 10 mm margin, EFA power 0.99), at 1 mm voxels.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from liverplan import contour, geometry, io, phantom, plan_resection
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _case_dir() -> Path | None:
+    folder = Path(os.environ.get("LIVERPLAN_DATA", ROOT.parent / "shared" / "data"))
+    case_dir = folder / "liver-case-a"
+    return case_dir if (case_dir / "liver.vtk").is_file() else None
+
+
+def case_a_reference_points(case):
+    """The sphere used for liver-case-a in tests and benchmarks (see the module docstring)."""
+    _, p_external = contour.initial_reference_points(case.liver, case.tumours)
+    centre = geometry.centre_of_mass(case.tumours[0])
+    direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+    p_external = centre + 60.0 * direction
+    radius = np.linalg.norm(geometry.points_of(case.tumours[0]) - p_external, axis=1).max() + 10.0
+    return p_external - radius * direction, p_external
+
+
+def _cold_command(case_dir: Path, p_internal, p_external):
+    def run():
+        with tempfile.TemporaryDirectory() as folder:
+            subprocess.run(
+                [sys.executable, "-m", "liverplan.cli", "plan", str(case_dir), "--out", f"{folder}/out", "--quiet",
+                 "--power", "0.99", "--pi=" + ",".join(map(str, p_internal)), "--pe=" + ",".join(map(str, p_external))],
+                check=True, env=dict(os.environ, PYTHONPATH=str(ROOT / "LiverResectionPlanning")),
+            )
+    return run
+
+
+def stages():
+    result = []
+    demo = phantom.ellipsoid_case(tumours=(((50.0, -15.0, 10.0), 12.0),))
+    demo_plan = plan_resection(demo)
+    normal = demo_plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
+    edited = demo_plan.with_control_point(1, 1, demo_plan.surface.control_points[1, 1] + 3.0 * normal)
+    result += [
+        ("plan.plan_resection demo phantom (1 mm, 200x200 mesh)", lambda: plan_resection(demo)),
+        ("plan.reevaluate demo phantom after one control-point edit", lambda: edited.reevaluate(demo)),
+    ]
+    case_dir = _case_dir()
+    if case_dir is not None:
+        case = io.read_case(case_dir)
+        p_internal, p_external = case_a_reference_points(case)
+        result += [
+            ("plan.plan_resection liver-case-a (1 mm)",
+             lambda: plan_resection(case, p_internal=p_internal, p_external=p_external, power=0.99)),
+            ("liverplan plan liver-case-a, cold process, with report", _cold_command(case_dir, p_internal, p_external)),
+        ]
+    return result
+
+
+if __name__ == "__main__":
+    for name, function in stages():
+        print(name)
+        function()
