@@ -376,8 +376,12 @@ def _evaluate(
         "margins", 0.1, margin_stage.safety_margins, mesh, case.tumours, liver=case.liver,
         threshold_mm=parameters.margin_threshold_mm,
     )
-    mesh = timer.run("margin map", 0.02, margin_stage.margin_map, mesh, case.tumours)
-    contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, mesh, case.vessels)
+    mesh = timer.run(
+        "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm
+    )
+    contacts = timer.run(
+        "vessel contacts", 0.03, margin_stage.vessel_contacts, mesh, case.vessels, liver=case.liver
+    )
     timer.done()
     volumes = {
         "resected_ml": float(volumetry.resected_ml),
