@@ -46,3 +46,15 @@ def test_slicer_console_examples_run(scene):
     plan_nodes = namespace["plan_nodes"]
     assert plan_nodes.results_table.IsA("vtkMRMLTableNode")
     assert scene.GetNodeByID(plan_nodes.plan_node.GetID()) is plan_nodes.plan_node
+
+
+def test_readme_example_runs(tmp_path, monkeypatch):
+    """The README's package example, as written (it saves plan.json in the working folder)."""
+    readme = GUIDE.parents[1] / "README.md"
+    code = re.findall(r"```python\n(.*?)```", readme.read_text(), re.S)
+    assert len(code) == 1
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code[0], str(readme), "exec"), namespace)  # noqa: S102  (our own documentation)
+    assert (tmp_path / "plan.json").is_file()
+    assert namespace["edited"].volumes["total_ml"] == namespace["plan"].volumes["total_ml"]
