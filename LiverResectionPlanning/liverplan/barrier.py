@@ -19,8 +19,8 @@ import numpy as np
 import SimpleITK as sitk
 import vtk
 
-from .errors import InputError
-from .geometry import clean_triangulate, index_to_physical_matrix, physical_to_index, points_of, triangles_of
+from .distance import triangle_mesh
+from .geometry import index_to_physical_matrix, physical_to_index
 
 __all__ = ["SurfaceCrossings", "surface_crossings", "barrier_mask"]
 
@@ -65,20 +65,8 @@ class SurfaceCrossings(NamedTuple):
 
 
 def as_triangle_mesh(surface) -> tuple[np.ndarray, np.ndarray]:
-    if not isinstance(surface, vtk.vtkPolyData):
-        raise InputError(
-            f"the resection surface must be a vtkPolyData triangle mesh, got {type(surface).__name__}"
-        )
-    try:
-        triangles = triangles_of(surface)
-    except InputError:
-        surface = clean_triangulate(surface)
-        triangles = triangles_of(surface)
-    points = points_of(surface)
-    if len(triangles) == 0:
-        raise InputError("the resection surface has no triangles")
-    if not np.all(np.isfinite(points)):
-        raise InputError("the resection surface has NaN or infinite coordinates")
+    """Points and triangles of the resection surface, checked (see distance.triangle_mesh)."""
+    _, points, triangles = triangle_mesh(surface, "the resection surface")
     return points, triangles
 
 
