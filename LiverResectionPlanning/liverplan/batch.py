@@ -103,6 +103,7 @@ def plan_case(case_dir, out_root, *, spacing_mm=None) -> dict[str, Any]:
             plan = plan_resection(case, **keywords)
         except TypeError as exc:  # an unknown keyword in the parameter file
             raise InputError(f"{case_dir / PARAMETER_FILE}: {exc}") from None
+        plan.check_valid()
         out_dir = prepare_output_folder(out_root / case.name, force=True)
         write_plan_outputs(plan, case, out_dir, report=True, render=False)
         rows = plan_rows(case.name, "PSR", plan.volumetry, plan.margins)

@@ -237,6 +237,7 @@ def _plan_keywords(args) -> dict:
 def _finish(plan, case, args, *, report: bool, render: bool) -> dict:
     from .outputs import prepare_output_folder, write_plan_outputs
 
+    plan.check_valid()
     folder = prepare_output_folder(args.out, force=args.force)
     written = write_plan_outputs(plan, case, folder, report=report, render=render)
     summary = plan.summary()

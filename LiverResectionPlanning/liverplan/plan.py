@@ -21,7 +21,7 @@ import vtk
 
 from . import __version__
 from .case import Case
-from .errors import InputError
+from .errors import InputError, TumourCutError
 
 __all__ = ["PlanParameters", "ResectionPlan", "plan_resection", "Progress"]
 
@@ -216,6 +216,22 @@ class ResectionPlan:
         if changed:
             results["evaluation_warnings"] += (f"{_CASE_CHANGED}: {', '.join(changed)}",)
         return replace(self, **results, timings=timer.timings)
+
+    def check_valid(self) -> ResectionPlan:
+        """Raise :class:`TumourCutError` when the surface passes through a tumour.
+
+        The plan itself keeps such a result (flagged: negative margin, ``cuts_tumour``) so
+        that the surgeon can see and move the surface; callers that report numbers (the
+        command line, batch runs) call this first. Returns the plan.
+        """
+        cut = [index + 1 for index, margin in enumerate(self.margins) if margin.cuts_tumour]
+        if cut:
+            depth = max(-float(self.margins[i - 1].min_mm) for i in cut)
+            raise TumourCutError(
+                f"the resection surface passes through tumour {', '.join(map(str, cut))} (up to {depth:.1f} mm deep): "
+                "move the reference points (or the control points) so the whole tumour lies on one side"
+            )
+        return self
 
     def summary(self) -> dict[str, Any]:
         """The plan's numbers as plain JSON types (for tables, reports and ``--json``)."""

@@ -194,3 +194,13 @@ def test_study_command_writes_tables_and_plots(tmp_path, capsys):
     assert {c["metric"] for c in result["comparisons"]} == {"resected_ml", "remnant_ml", "remnant_percent", "margin_mm"}
     assert (tmp_path / "s" / "results.md").is_file() and (tmp_path / "s" / "results.csv").is_file()
     assert len(list((tmp_path / "s").glob("*.png"))) == 4
+
+
+def test_a_cut_through_the_tumour_exits_4_and_writes_nothing(small_case_dir, tmp_path, capsys):
+    # The sphere centred at P_E passes through the tumour's centre (18, -5, 4).
+    code = main(["plan", str(small_case_dir), "--out", str(tmp_path / "cut"), "--pi=18,-5,4", "--pe=100,-5,4",
+                 "--no-report", "--quiet", "--spacing", "2"])
+    assert code == EXIT_INVALID_PLAN
+    error = capsys.readouterr().err
+    assert "passes through tumour 1" in error and "move the reference points" in error
+    assert not (tmp_path / "cut").exists()
