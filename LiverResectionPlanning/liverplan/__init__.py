@@ -26,15 +26,19 @@ from .errors import (
 __version__ = "0.1.0"
 
 _SUBMODULES = (
+    "barrier",
     "batch",
     "bspline",
     "case",
     "cli",
     "contour",
+    "distance",
     "efa",
     "errors",
+    "extension",
     "filling",
     "geometry",
+    "grids",
     "io",
     "margins",
     "outputs",

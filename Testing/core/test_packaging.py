@@ -64,3 +64,10 @@ def test_extension_cmake_has_the_index_fields():
                   "Slicer_EXTENSION_CPACK"):
         assert field in text, field
     assert 'set(EXTENSION_CATEGORY "Liver")' in text
+
+
+def test_every_module_is_reachable_from_the_package():
+    modules = {p.stem for p in (MODULE_DIR / "liverplan").glob("*.py") if p.stem != "__init__"}
+    assert modules == set(liverplan._SUBMODULES)
+    for name in modules:
+        assert getattr(liverplan, name).__name__ == f"liverplan.{name}"
