@@ -65,6 +65,8 @@ class PlanParameters:
     extension_mm : float
         The surface mesh goes on this far past its edge (:mod:`liverplan.extension`), so a
         fitted edge that falls short of the liver boundary still separates the liver.
+        :func:`plan_resection` raises it to twice the fit's largest deviation and stores
+        the distance used.
     spacing_mm : float or None
         Voxel size when the liver is voxelised from its mesh (None: the case's labelmap,
         else 1 mm).
@@ -210,7 +212,7 @@ class ResectionPlan:
     def reevaluate(self, case: Case, *, progress: Progress | None = None) -> ResectionPlan:
         """Re-run mesh, volumetry, margins and vessel contacts on the current surface."""
         timer = _StageTimer(progress)
-        sphere = _extension_sphere((self.p_internal, self.p_external), self.parameters)
+        sphere = _extension_sphere(self.p_internal, self.p_external, self.parameters)
         results = _evaluate(self.surface, case, self.parameters, timer, sphere, self.p_internal, self.contour_points)
         changed = _changed_inputs(self.inputs, case)
         if changed:
@@ -270,11 +272,10 @@ _CASE_CHANGED = "the case files differ from those the plan was made on"
 class _StageTimer:
     """Times stages and reports progress; fractions are spread over the stages."""
 
-    def __init__(self, progress: Progress | None, *, first: float = 0.0, last: float = 1.0) -> None:
+    def __init__(self, progress: Progress | None) -> None:
         self.progress = progress
         self.timings: dict[str, float] = {}
-        self.fraction = first
-        self.last = last
+        self.fraction = 0.0
 
     def run(self, name: str, weight: float, function: Callable, *args, **kwargs):
         if self.progress is not None:
@@ -282,7 +283,7 @@ class _StageTimer:
         start = time.perf_counter()
         result = function(*args, **kwargs)
         self.timings[name] = time.perf_counter() - start
-        self.fraction = min(self.last, self.fraction + weight)
+        self.fraction = min(1.0, self.fraction + weight)
         log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
         return result
 
@@ -352,25 +353,17 @@ def _fit_surface(grid, parameters: PlanParameters):
 
 
 def _surface_mesh(surface, parameters: PlanParameters, sphere, pole, contour) -> vtk.vtkPolyData:
-    """The surface's mesh with its skirt (:mod:`liverplan.extension`).
-
-    The skirt reaches at least twice the fit's largest deviation from the grid, since the
-    fitted edge can fall that far short of the contour on the liver surface.
-    """
+    """The surface's mesh with its skirt (:mod:`liverplan.extension`)."""
     from .extension import extend_grid_mesh
 
     mesh = surface.mesh(resolution=parameters.mesh_resolution)
-    distance = parameters.extension_mm
-    if distance > 0:
-        distance = max(distance, 2.0 * float(getattr(surface, "fit_max_mm", 0.0) or 0.0))
     return extend_grid_mesh(
-        mesh, parameters.mesh_resolution, distance, sphere=sphere, pole=pole, contour=contour
+        mesh, parameters.mesh_resolution, parameters.extension_mm, sphere=sphere, pole=pole, contour=contour
     )
 
 
-def _extension_sphere(plan_or_points, parameters: PlanParameters):
+def _extension_sphere(p_internal, p_external, parameters: PlanParameters):
     """The extraction sphere the skirt follows (sphere method with conforming), or None."""
-    p_internal, p_external = plan_or_points
     if parameters.method != "sphere" or not parameters.conform_to_sphere or p_internal is None:
         return None
     from .filling import Sphere
@@ -485,7 +478,7 @@ def plan_resection(
         margin_threshold_mm=margin_threshold_mm,
     )
     tumour_point = _tumour_point(case)
-    timer = _StageTimer(progress, last=1.0)
+    timer = _StageTimer(progress)
     warnings: list[str] = []
     sphere = None
     curve = None
@@ -526,7 +519,13 @@ def plan_resection(
     filled = timer.run("filling", 0.05, fill_contour, smooth, shape=parameters.grid, conform=sphere)
     fitted = timer.run("fit", 0.05, _fit_surface, filled, parameters)
     fitted = fitted.orient_towards(tumour_point)
-    sphere_of_cut = _extension_sphere((p_internal, p_external), parameters)
+    if parameters.extension_mm > 0:
+        # The fitted edge can fall as far short of the contour as the fit's largest
+        # deviation: the skirt reaches twice that. The plan keeps the distance it used, so
+        # an edit (whose surface has no fit statistics) is measured with the same skirt.
+        reach = max(parameters.extension_mm, 2.0 * float(fitted.fit_max_mm))
+        parameters = replace(parameters, extension_mm=round(reach, 3))
+    sphere_of_cut = _extension_sphere(p_internal, p_external, parameters)
     results = _evaluate(fitted, case, parameters, timer, sphere_of_cut, p_internal, smooth)
     return ResectionPlan(
         case_name=case.name,

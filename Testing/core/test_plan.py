@@ -128,3 +128,13 @@ def test_curve_method_plans_from_a_drawn_curve(case):
     distances = np.abs(np.sum((curve_plan.contour_points / case.truth["semi_axes_mm"]) ** 2, axis=1) - 1)
     assert distances.max() < 0.05
     assert geometry.is_closed(case.liver)
+
+
+def test_an_edit_is_measured_with_the_skirt_of_the_plan(plan, case):
+    assert plan.parameters.extension_mm >= max(15.0, 2 * plan.surface.fit_max_mm)
+    control = plan.surface.control_points
+    nudged = plan.with_control_point(1, 2, control[1, 2] + 1e-7).reevaluate(case)
+    assert nudged.surface.fit_max_mm is None  # an edited surface is no longer the fit
+    assert nudged.parameters.extension_mm == plan.parameters.extension_mm
+    assert nudged.volumes["resected_ml"] == pytest.approx(plan.volumes["resected_ml"], abs=0.05)
+    assert nudged.surface_mesh.GetNumberOfPoints() == plan.surface_mesh.GetNumberOfPoints()
