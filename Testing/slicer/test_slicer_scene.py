@@ -383,6 +383,17 @@ for role, name in (("liver", "liver.vtk"), ("tumours", "liver_tumours.vtk")):
     loaded[role] = node
 case = logic.case_from_nodes(loaded["liver"], loaded["tumours"])
 line = logic.place_reference_points(case)
+# The paper's placement cuts this large, central tumour; move P_E to 60 mm from the
+# tumour's centre along the same direction and make the sphere hold the tumour with a
+# 10 mm margin (the sphere of Testing/core/test_cli.py), as a surgeon would drag it.
+import numpy as np
+from liverplan import geometry
+p_internal, p_external = adapters.line_endpoints(line)
+centre = geometry.centre_of_mass(case.tumours[0])
+direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+p_external = centre + 60.0 * direction
+radius = np.linalg.norm(geometry.points_of(case.tumours[0]) - p_external, axis=1).max() + 10.0
+adapters.set_markups_points(line, np.array([p_external - radius * direction, p_external]), ["P_I", "P_E"])
 outcome = {}
 try:
     nodes = logic.create_plan(loaded, reference_line=line, **options)
@@ -411,7 +422,7 @@ def test_real_liver_plan_in_scene_gives_what_plan_resection_gives(case_a_dir):
     import sys
     from pathlib import Path
 
-    options = {**OPTIONS, "spacing_mm": 2.0}
+    options = {**OPTIONS, "spacing_mm": 2.0, "power": 0.99}
     module_dir = Path(__file__).resolve().parents[2] / "LiverResectionPlanning"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(module_dir), os.environ.get("PYTHONPATH", "")])}
     result = subprocess.run(
@@ -423,12 +434,9 @@ def test_real_liver_plan_in_scene_gives_what_plan_resection_gives(case_a_dir):
     )
     outcome = json.loads(result.stdout.strip().splitlines()[-1])
     scene_result, direct = outcome["scene"], outcome["direct"]
-    if "error" in direct:
-        # Not a number in either path: the same refusal, and no half-made plan left in the scene.
-        assert scene_result == direct
-        assert outcome["plans_left"] == 0
-        return
+    assert "error" not in direct, direct
     assert "error" not in scene_result, scene_result
+    assert outcome["plans_left"] == 1
     assert scene_result["Resected volume"] == pytest.approx(direct["volumes"]["resected_ml"], rel=1e-9)
     assert scene_result["Remnant volume"] == pytest.approx(direct["volumes"]["remnant_ml"], rel=1e-9)
     assert scene_result["Safety margin, tumour 1"] == pytest.approx(direct["margin_mm"], rel=1e-9)
