@@ -139,6 +139,18 @@ def _tumour_list(tumours) -> list[tuple[np.ndarray, float]]:
     return result
 
 
+def _truth(liver_ml: float, tumour_list, semi_axes: np.ndarray, center: np.ndarray) -> dict:
+    """The analytic truth every phantom carries (volumes in ml, lengths in mm)."""
+    return {
+        "liver_ml": float(liver_ml),
+        "tumour_ml": [float(4.0 / 3.0 * np.pi * r**3 / 1000.0) for _, r in tumour_list],
+        "tumour_centres_mm": [c.copy() for c, _ in tumour_list],
+        "tumour_radii_mm": [r for _, r in tumour_list],
+        "semi_axes_mm": semi_axes.copy(),
+        "center_mm": center.copy(),
+    }
+
+
 def _default_vessels(center: np.ndarray, semi_axes: np.ndarray) -> dict[str, vtk.vtkPolyData]:
     """Two straight vessels crossing the liver: a portal branch along x, a hepatic vein along z."""
     a, b, c = semi_axes
@@ -194,14 +206,7 @@ def ellipsoid_case(
     def inside(points):
         return np.sum(((points - center) / semi_axes) ** 2, axis=-1) <= 1.0
 
-    truth = {
-        "liver_ml": float(4.0 / 3.0 * np.pi * np.prod(semi_axes) / 1000.0),
-        "tumour_ml": [float(4.0 / 3.0 * np.pi * r**3 / 1000.0) for _, r in tumour_list],
-        "tumour_centres_mm": [c.copy() for c, _ in tumour_list],
-        "tumour_radii_mm": [r for _, r in tumour_list],
-        "semi_axes_mm": semi_axes.copy(),
-        "center_mm": center.copy(),
-    }
+    truth = _truth(4.0 / 3.0 * np.pi * np.prod(semi_axes) / 1000.0, tumour_list, semi_axes, center)
     return Case(
         name=name,
         liver=liver,
@@ -269,14 +274,7 @@ def liver_like_case(
         return distance <= radius(safe)
 
     grid = _grid(-semi_axes, semi_axes, spacing_mm, None, direction, 3.0)
-    truth = {
-        "liver_ml": volume_mm3 / 1000.0,
-        "tumour_ml": [float(4.0 / 3.0 * np.pi * r**3 / 1000.0) for _, r in tumour_list],
-        "tumour_centres_mm": [c.copy() for c, _ in tumour_list],
-        "tumour_radii_mm": [r for _, r in tumour_list],
-        "semi_axes_mm": semi_axes.copy(),
-        "center_mm": np.zeros(3),
-    }
+    truth = _truth(volume_mm3 / 1000.0, tumour_list, semi_axes, np.zeros(3))
     return Case(
         name=name,
         liver=liver,
@@ -393,13 +391,7 @@ def territory_case(
         # Distance from the sphere's centre to each quadrant of the xz plane.
         gaps = [np.hypot(*np.maximum(0.0, -np.array(sign) * offset)) for sign in signs]
         reached.append([n for n, gap in zip(names, gaps, strict=True) if gap < radius])
-    truth = {
-        "liver_ml": whole / 1000.0,
-        "tumour_ml": [float(4.0 / 3.0 * np.pi * r**3 / 1000.0) for _, r in tumour_list],
-        "tumour_centres_mm": [c.copy() for c, _ in tumour_list],
-        "tumour_radii_mm": [r for _, r in tumour_list],
-        "semi_axes_mm": semi_axes.copy(),
-        "center_mm": center.copy(),
+    truth = _truth(whole / 1000.0, tumour_list, semi_axes, center) | {
         "territory_names": names,
         "territory_ml": {n: float(v) / 1000.0 for n, v in zip(names, volumes, strict=True)},
         "branches_mm": branches,
