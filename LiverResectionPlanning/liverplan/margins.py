@@ -44,6 +44,7 @@ __all__ = [
     "Margin",
     "VesselContact",
     "safety_margins",
+    "in_liver_part",
     "margin_map",
     "vessel_contacts",
     "contact_counts",
@@ -171,6 +172,15 @@ def _surface_crosses(points, triangles, lower, longest, solid: ClosedSurface) ->
     tri = s_triangles[s]
     start, end = t_points[t_edges[e, 0]], t_points[t_edges[e, 1]]
     return bool(segments_cross_triangles(start, end, *(points[tri[:, k]] for k in range(3))).any())
+
+
+def in_liver_part(surface, liver) -> vtk.vtkPolyData:
+    """The part of the resection surface inside the liver (what margins and contacts measure).
+
+    Pass it with ``liver=None`` to :func:`safety_margins` and :func:`vessel_contacts` to
+    clip once for both.
+    """
+    return _in_liver_surface(surface, liver)[0]
 
 
 def _in_liver_surface(surface, liver) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
@@ -360,13 +370,13 @@ def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) 
         raise InputError(
             f"vessels must be a dict of name -> closed vtkPolyData, got {type(vessels).__name__}"
         )
-    cut, points, _ = _in_liver_surface(surface, liver)
+    cut, points, triangles = _in_liver_surface(surface, liver)
     edge = longest_edge(cut)
     contacts: list[VesselContact] = []
     for name, mesh in vessels.items():
         solid = ClosedSurface(mesh, f"the {name} vessel")
         # Exact values where the clip interpolates (within an edge of the vessel).
-        section = clip_by_values(cut, signed_near(solid, points, edge))
+        section = clip_by_values(cut, signed_near(solid, points, edge, triangles))
         contacts.extend(_sections(str(name), section, min_area_mm2))
     return contacts
 

@@ -381,16 +381,15 @@ def _evaluate(
     mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, case.labelmap, parameters.spacing_mm)
     volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
+    # Margins and vessel contacts both measure the part of the surface inside the liver.
+    inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
     margins = timer.run(
-        "margins", 0.1, margin_stage.safety_margins, mesh, case.tumours, liver=case.liver,
-        threshold_mm=parameters.margin_threshold_mm,
+        "margins", 0.07, margin_stage.safety_margins, inside, case.tumours, threshold_mm=parameters.margin_threshold_mm
     )
     mesh = timer.run(
         "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm
     )
-    contacts = timer.run(
-        "vessel contacts", 0.03, margin_stage.vessel_contacts, mesh, case.vessels, liver=case.liver
-    )
+    contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
     timer.done()
     volumes = {
         "resected_ml": float(volumetry.resected_ml),
