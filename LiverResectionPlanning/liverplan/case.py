@@ -9,7 +9,6 @@ volume holds the tumours); they are resected with the tumour.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -90,16 +89,6 @@ class Case:
         result = sitk.GetImageFromArray(array)
         result.CopyInformation(reference)
         return result
-
-    def with_name(self, name: str) -> Case:
-        """A copy under another name."""
-        from dataclasses import replace
-
-        return replace(self, name=name)
-
-    @property
-    def source_paths(self) -> dict[str, Path]:
-        return {key: Path(value) for key, value in self.sources.items()}
 
 
 def _merge_tumour_label(liver: sitk.Image, tumour: sitk.Image) -> sitk.Image:

@@ -20,10 +20,7 @@ from .errors import InputError
 from .geometry import polydata_from_arrays
 from .io import write_image, write_mesh
 
-__all__ = ["OUTPUT_FILES", "prepare_output_folder", "write_plan_outputs", "contour_polydata"]
-
-OUTPUT_FILES = ("plan.json", "resection_surface.vtp", "contour.vtp", "resected.nrrd", "remnant.nrrd", "report.html")
-
+__all__ = ["prepare_output_folder", "write_plan_outputs", "contour_polydata"]
 
 def prepare_output_folder(folder, *, force: bool = False) -> Path:
     """Create ``folder``; refuse a non-empty one unless ``force`` (nothing is overwritten silently)."""
