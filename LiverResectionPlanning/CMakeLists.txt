@@ -19,41 +19,49 @@ set(MODULE_PYTHON_SCRIPTS
   ${MODULE_NAME}Lib/sampledata.py
   ${MODULE_NAME}Lib/scene.py
   liverplan/__init__.py
-  liverplan/barrier.py
-  liverplan/batch.py
-  liverplan/bspline.py
-  liverplan/case.py
-  liverplan/casefiles.py
+  liverplan/cases/__init__.py
+  liverplan/cases/case.py
+  liverplan/cases/casefiles.py
+  liverplan/cases/io.py
+  liverplan/cases/layouts.py
+  liverplan/cases/names.py
+  liverplan/cases/phantom.py
   liverplan/cli.py
-  liverplan/contour.py
-  liverplan/distance.py
-  liverplan/efa.py
-  liverplan/extension.py
+  liverplan/cohort/__init__.py
+  liverplan/cohort/batch.py
+  liverplan/cohort/stattests.py
+  liverplan/cohort/study.py
   liverplan/errors.py
-  liverplan/filling.py
-  liverplan/geometry.py
-  liverplan/grids.py
-  liverplan/io.py
-  liverplan/layouts.py
-  liverplan/margins.py
-  liverplan/opengl.py
-  liverplan/outputs.py
-  liverplan/phantom.py
-  liverplan/plan.py
-  liverplan/planfile.py
-  liverplan/preview.py
-  liverplan/proposal.py
-  liverplan/render.py
-  liverplan/resections.py
-  liverplan/report.py
-  liverplan/resectogram.py
-  liverplan/segments.py
-  liverplan/sphere_search.py
-  liverplan/stattests.py
-  liverplan/study.py
-  liverplan/surface.py
-  liverplan/volumetry.py
-  liverplan/validation.py
+  liverplan/kernels/__init__.py
+  liverplan/kernels/barrier.py
+  liverplan/kernels/bspline.py
+  liverplan/kernels/distance.py
+  liverplan/kernels/efa.py
+  liverplan/kernels/geometry.py
+  liverplan/kernels/grids.py
+  liverplan/kernels/validation.py
+  liverplan/outputs/__init__.py
+  liverplan/outputs/folders.py
+  liverplan/outputs/opengl.py
+  liverplan/outputs/render.py
+  liverplan/outputs/report.py
+  liverplan/outputs/resectogram.py
+  liverplan/planning/__init__.py
+  liverplan/planning/plan.py
+  liverplan/planning/planfile.py
+  liverplan/planning/planner.py
+  liverplan/planning/proposal.py
+  liverplan/planning/resections.py
+  liverplan/planning/segments.py
+  liverplan/stages/__init__.py
+  liverplan/stages/contour.py
+  liverplan/stages/extension.py
+  liverplan/stages/filling.py
+  liverplan/stages/margins.py
+  liverplan/stages/preview.py
+  liverplan/stages/sphere_search.py
+  liverplan/stages/surface.py
+  liverplan/stages/volumetry.py
   )
 
 set(MODULE_PYTHON_RESOURCES

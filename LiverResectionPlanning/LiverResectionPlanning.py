@@ -575,7 +575,7 @@ class LiverResectionPlanningTest(ScriptedLoadableModuleTest):
 
     def test_one_segmentation_gives_each_segment_one_role(self):
         self.delayDisplay("Liver, tumour and vessels as segments of one segmentation")
-        case = liverplan.phantom.ellipsoid_case(resolution=64)
+        case = liverplan.cases.phantom.ellipsoid_case(resolution=64)
         meshes = {"liver": case.liver, "tumour": case.tumours[0], "portal vein": case.vessels["portal"],
                   "hepatic veins": case.vessels["hepatic"]}  # fmt: skip
         segmentation = add_segmentation(slicer.mrmlScene, meshes, name="Liver case")

@@ -33,8 +33,8 @@ def case_a_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def case_a(case_a_dir):
-    """The real liver-case-a read by liverplan.io.read_case."""
-    from liverplan.io import read_case
+    """The real liver-case-a read by liverplan.cases.layouts.read_case."""
+    from liverplan.cases.layouts import read_case
 
     return read_case(case_a_dir)
 

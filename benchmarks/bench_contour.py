@@ -15,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "LiverResectionPlanning"))
 
-from liverplan import contour, efa, io, phantom  # noqa: E402
+from liverplan import contour, efa, layouts, phantom  # noqa: E402
 
 # 448 meridians x 224 parallels: 198,912 triangles.
 PHANTOM_RESOLUTION = 448
@@ -38,7 +38,7 @@ def _inputs():
     found = []
     case_dir = _case_dir()
     if case_dir is not None:
-        case = io.read_case(case_dir)
+        case = layouts.read_case(case_dir)
         found.append(
             (f"liver-case-a ({case.liver.GetNumberOfPolys() // 1000}k triangles)", case.liver, case.tumours)
         )

@@ -28,9 +28,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "LiverResectionPlanning"))
 
-from liverplan import contour, efa, filling, grids, io  # noqa: E402
+from liverplan import contour, efa, filling, grids, layouts  # noqa: E402
 from liverplan.errors import LiverPlanError  # noqa: E402
-from liverplan.surface import fit_bezier  # noqa: E402
+from liverplan.stages.surface import fit_bezier  # noqa: E402
 
 BASELINE_COMMIT = "831ea8f"
 CONTOURS = 24
@@ -46,7 +46,7 @@ def _case_dir() -> Path | None:
 
 
 def baseline_grids():
-    """``liverplan.grids`` as of BASELINE_COMMIT, imported as ``liverplan._grids_baseline``."""
+    """``liverplan.kernels.grids`` as of BASELINE_COMMIT, imported as ``liverplan._grids_baseline``."""
     text = subprocess.run(
         ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/grids.py"],
         cwd=ROOT,
@@ -86,7 +86,7 @@ def real_contours(case) -> list[tuple[np.ndarray, filling.Sphere | None]]:
 
 
 def _with_grids(module, function):
-    """Run function() with liverplan.filling using the given grids module."""
+    """Run function() with liverplan.stages.filling using the given grids module."""
     saved = filling.grids
     filling.grids = module
     try:
@@ -116,7 +116,7 @@ def _setup():
         case_dir = _case_dir()
         if case_dir is None:
             return None
-        _STATE["items"] = real_contours(io.read_case(case_dir))
+        _STATE["items"] = real_contours(layouts.read_case(case_dir))
         _STATE["baseline"] = baseline_grids()
     return _STATE["items"], _STATE["baseline"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from liverplan import geometry, io, phantom
+from liverplan import geometry, io, layouts, phantom
 
 
 def _case_dir() -> Path | None:
@@ -18,9 +18,9 @@ def stages():
     result = []
     case_dir = _case_dir()
     if case_dir is not None:
-        case = io.read_case(case_dir)
+        case = layouts.read_case(case_dir)
         result += [
-            ("io.read_case liver-case-a (5 meshes)", lambda: io.read_case(case_dir)),
+            ("layouts.read_case liver-case-a (5 meshes)", lambda: layouts.read_case(case_dir)),
             ("io.read_mesh liver.vtk (20k triangles)", lambda: io.read_mesh(case_dir / "liver.vtk")),
             ("case.labelmap liver-case-a at 1 mm", lambda: case.labelmap(1.0)),
             ("case.labelmap liver-case-a at 0.8 mm", lambda: case.labelmap(0.8)),

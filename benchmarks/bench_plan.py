@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from liverplan import contour, distance, geometry, io, margins, phantom, plan_resection, volumetry
+from liverplan import contour, distance, geometry, layouts, margins, phantom, plan_resection, volumetry
 from liverplan import preview as preview_module
-from liverplan.preview import DragPreview
+from liverplan.stages.preview import DragPreview
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -73,7 +73,7 @@ def stages():
     ]
     case_dir = _case_dir()
     if case_dir is not None:
-        case = io.read_case(case_dir)
+        case = layouts.read_case(case_dir)
         p_internal, p_external = case_a_reference_points(case)
         plan = plan_resection(case, p_internal=p_internal, p_external=p_external, power=0.99)
         normal = plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
@@ -133,7 +133,7 @@ def summary() -> list[str]:
     case_dir = _case_dir()
     if case_dir is None:
         return []
-    case = io.read_case(case_dir)
+    case = layouts.read_case(case_dir)
     p_internal, p_external = case_a_reference_points(case)
     plan = plan_resection(case, p_internal=p_internal, p_external=p_external, power=0.99)
     mesh = plan.surface_mesh

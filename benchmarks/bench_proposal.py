@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from bench_plan import _case_dir, case_a_reference_points
 
-from liverplan import io, phantom, plan_resection, proposal, sphere_search
+from liverplan import layouts, phantom, plan_resection, proposal, sphere_search
 
 
 def stages():
@@ -22,7 +22,7 @@ def stages():
     result.append(("proposal with full pipeline, phantom", lambda: proposal.propose_resections(demo)))
     case_dir = _case_dir()
     if case_dir is not None:
-        case = io.read_case(case_dir)
+        case = layouts.read_case(case_dir)
         label = case.labelmap()
         field = sphere_search.LiverField(case, label)
         p_internal, p_external = case_a_reference_points(case)

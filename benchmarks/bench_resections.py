@@ -69,7 +69,7 @@ def _planes() -> list:
 def _scan_all(image, planes):
     """The scan conversion of the five planes alone, as multi_resection_volumes does it (on
     the liver's box, the triangles near the liver only)."""
-    from liverplan.barrier import (
+    from liverplan.kernels.barrier import (
         as_triangle_mesh,
         occupied_blocks,
         surface_crossings,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from liverplan import geometry, io, phantom, segments, study
+from liverplan import geometry, layouts, phantom, segments, study
 
 
 def _case_dir() -> Path | None:
@@ -44,7 +44,7 @@ def stages():
     if case_dir is not None:
         from scipy.cluster.vq import kmeans2
 
-        real = io.read_case(case_dir)
+        real = layouts.read_case(case_dir)
         label = real.labelmap(1.0)
         portal = geometry.points_of(real.vessels["portal"])
         # No segment labels ship with the case: eight spatial groups of the portal vein's

@@ -20,9 +20,9 @@ from geomdl import BSpline as GeomdlBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "LiverResectionPlanning"))
 
-from liverplan import contour, efa, io  # noqa: E402
-from liverplan.filling import Sphere, fill_contour  # noqa: E402
-from liverplan.surface import fit_bezier, fit_bspline  # noqa: E402
+from liverplan import contour, efa, layouts  # noqa: E402
+from liverplan.stages.filling import Sphere, fill_contour  # noqa: E402
+from liverplan.stages.surface import fit_bezier, fit_bspline  # noqa: E402
 
 RESOLUTION = (200, 200)
 GRID = (50, 50)
@@ -52,7 +52,7 @@ def liver_contour() -> tuple[np.ndarray, Sphere] | None:
     case_dir = _case_dir()
     if case_dir is None:
         return None
-    case = io.read_case(case_dir)
+    case = layouts.read_case(case_dir)
     p_internal, p_external = contour.initial_reference_points(case.liver, case.tumours)
     loop = contour.spherical_contour(case.liver, p_internal, p_external)
     radius = float(np.linalg.norm(p_internal - p_external))

@@ -27,8 +27,8 @@ import SimpleITK as sitk
 import vtk
 from vtk.util import numpy_support
 
-from liverplan import io, margins, phantom, volumetry
-from liverplan.geometry import points_of, polydata_from_arrays
+from liverplan import layouts, margins, phantom, volumetry
+from liverplan.kernels.geometry import points_of, polydata_from_arrays
 
 SIZE = (512, 512, 300)
 SPACING = 0.8
@@ -139,7 +139,7 @@ def stages():
     ]
     case_dir = _case_dir()
     if case_dir is not None:
-        case = io.read_case(case_dir)
+        case = layouts.read_case(case_dir)
         cut = plane_patch((2.0, -175.0, -303.0), (1.0, 0.0, 0.0), 160.0, 200)
         label = case.labelmap(1.0)
         result += [

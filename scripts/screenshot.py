@@ -1,7 +1,7 @@
 """Render the extension's screenshot (Resources/Screenshot1.png) from a real plan.
 
 Plans a case with liverplan (sphere method from two reference points, LPS mm) and renders
-it with :func:`liverplan.render.render_views`: the resection surface clipped to the liver,
+it with :func:`liverplan.outputs.render.render_views`: the resection surface clipped to the liver,
 coloured by its margin, with the liver, tumours and vessels. Usage::
 
     LIVERPLAN_DATA=/work/shared/data python scripts/screenshot.py \\
@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 import liverplan as lp
-from liverplan.render import VIEWS, render_views
+from liverplan.outputs.render import VIEWS, render_views
 
 log = logging.getLogger("screenshot")
 

@@ -3,7 +3,7 @@
 This is the only place where the frame changes: Slicer's world is RAS, liverplan's world
 is LPS (SimpleITK's physical space, DESIGN.md "Frames and units"). Every function here takes
 or returns LPS on the liverplan side and RAS on the MRML side, and converts with
-:func:`liverplan.geometry.ras_to_lps` / :func:`liverplan.geometry.lps_to_ras` only.
+:func:`liverplan.kernels.geometry.ras_to_lps` / :func:`liverplan.kernels.geometry.lps_to_ras` only.
 
 Parent transforms: reading a node under a transform applies the transform to a copy of the
 data (the node itself is left as it is, so the user's scene is never modified); a
@@ -22,9 +22,9 @@ import slicer
 import vtk
 from vtk.util import numpy_support
 
-from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
+from liverplan.cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
 from liverplan.errors import InputError
-from liverplan.geometry import index_to_physical_matrix, lps_to_ras, points_of, ras_to_lps
+from liverplan.kernels.geometry import index_to_physical_matrix, lps_to_ras, points_of, ras_to_lps
 
 __all__ = [
     "RAS_LPS_4X4",

@@ -17,8 +17,8 @@ import vtk
 from vtk.util import numpy_support
 
 from liverplan.errors import InputError
-from liverplan.geometry import polydata_from_arrays
-from liverplan.margins import DISTANCE_ARRAY, risk_colours
+from liverplan.kernels.geometry import polydata_from_arrays
+from liverplan.stages.margins import DISTANCE_ARRAY, risk_colours
 
 from . import adapters
 
@@ -90,7 +90,7 @@ def clipped_to_liver(mesh_lps, case, *, spacing_mm=None) -> vtk.vtkPolyData:
     """
     from scipy.ndimage import map_coordinates
 
-    from liverplan.geometry import points_of
+    from liverplan.kernels.geometry import points_of
 
     label = case.labelmap(spacing_mm)
     inside = (sitk.GetArrayViewFromImage(label) > 0).astype(np.float32)  # (z, y, x)
@@ -211,7 +211,7 @@ def show_results(nodes: PlanNodes, plan) -> None:
 def margin_color_table(node, threshold_mm: float, uncertainty_mm: float) -> float:
     """Set a procedural colour node to the margin map's colours; returns a display range top.
 
-    The colours are :func:`liverplan.margins.risk_colours` (steps, by signed distance d to
+    The colours are :func:`liverplan.stages.margins.risk_colours` (steps, by signed distance d to
     the nearest tumour in mm): dark red inside a tumour (d < 0), red below the margin
     (d < threshold), yellow in the uncertainty band (threshold <= d < threshold +
     uncertainty: margins that segmentation or registration errors of that size could

@@ -10,9 +10,9 @@ from __future__ import annotations
 import vtk
 
 from liverplan import Case
-from liverplan.case import checked_case
+from liverplan.cases.case import checked_case
 from liverplan.errors import InputError
-from liverplan.geometry import split_regions
+from liverplan.kernels.geometry import split_regions
 
 from . import adapters
 
@@ -95,7 +95,7 @@ def case_from_nodes(
     Returns
     -------
     Case
-        Checked by :func:`liverplan.case.checked_case` like a case read from files:
+        Checked by :func:`liverplan.cases.case.checked_case` like a case read from files:
         meshes oriented outward (repairs listed in ``case.warnings``).
 
     Raises

@@ -181,7 +181,7 @@ def show_segment_selectors(ui, nodes: dict, parameters) -> None:
 
 def load_phantom(scene_logic, parameters) -> dict:
     """Add the synthetic liver (ellipsoid, one tumour, two vessels) and select it."""
-    from liverplan.phantom import ellipsoid_case
+    from liverplan.cases.phantom import ellipsoid_case
 
     nodes = scene_logic.add_case(ellipsoid_case(resolution=128), name="Phantom")
     with slicer.util.NodeModify(parameters):

@@ -2,7 +2,7 @@
 
 Volumes, exact margins and vessel contacts wait for the end of the drag (the scene logic
 debounces them). While the mouse moves, :class:`DragPreviews` keeps one
-:class:`liverplan.preview.DragPreview` per plan: built at the first move (its tumour
+:class:`liverplan.stages.preview.DragPreview` per plan: built at the first move (its tumour
 distance fields take about 2 s on liver-case-a), then each move costs milliseconds
 (docs/performance.md). It is rebuilt when the case, the margin threshold or the
 uncertainty band change.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import vtk
 
-from liverplan.preview import DragPreview
+from liverplan.stages.preview import DragPreview
 
 __all__ = ["PREVIEW_RESOLUTION", "DragPreviews"]
 

@@ -28,8 +28,8 @@ import slicer
 
 from liverplan import LiverPlanError, ResectionPlan, plan_resection
 from liverplan.errors import InputError
-from liverplan.outputs import contour_polydata
-from liverplan.planfile import input_identity
+from liverplan.outputs.folders import contour_polydata
+from liverplan.planning.planfile import input_identity
 
 from . import adapters, display, resectogram_view
 from .observers import weak_callback
@@ -288,7 +288,7 @@ class ResectionTableLogic:
 
     def export_report(self, plan_nodes, folder, *, render: bool = False) -> dict:
         """Write the plan's output folder (plan.json, meshes, masks, report.html)."""
-        from liverplan.outputs import prepare_output_folder, write_plan_outputs
+        from liverplan.outputs.folders import prepare_output_folder, write_plan_outputs
 
         plan = self.reevaluate(plan_nodes)
         case = self.scene_logic.case_of(_plan_node(plan_nodes))

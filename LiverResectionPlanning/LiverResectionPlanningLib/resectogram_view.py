@@ -1,7 +1,7 @@
 """The resectogram in the scene: a 2D image node, and the smallest-margin point pair in 3D.
 
 :func:`update_resectogram_nodes` computes the resectograms of a plan
-(:func:`liverplan.resectogram.resectogram`) and writes, per resection,
+(:func:`liverplan.outputs.resectogram.resectogram`) and writes, per resection,
 
 - an RGB vector volume (one slice) holding the map of one quantity ("tumour" by default,
   or a vessel name) in the margin map's colours, with the in-liver outline, the crossings
@@ -26,7 +26,7 @@ import vtk
 from vtk.util import numpy_support
 
 from liverplan.errors import InputError
-from liverplan.resectogram import Resectogram, resectogram
+from liverplan.outputs.resectogram import Resectogram, resectogram
 
 from . import adapters
 

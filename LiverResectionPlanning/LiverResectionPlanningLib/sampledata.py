@@ -22,7 +22,7 @@ def load_phantom(source=None, *, scene=None) -> dict:
     scene; ``source`` is the Sample Data entry that asked for it (unused)."""
     import slicer
 
-    from liverplan.phantom import ellipsoid_case
+    from liverplan.cases.phantom import ellipsoid_case
 
     from .inputs import add_case
 

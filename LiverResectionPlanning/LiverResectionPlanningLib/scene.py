@@ -33,7 +33,7 @@ import slicer
 
 from liverplan import Case, LiverPlanError, ResectionPlan, plan_resection
 from liverplan.errors import InputError
-from liverplan.outputs import contour_polydata
+from liverplan.outputs.folders import contour_polydata
 
 from . import adapters, display, preview, resectogram_view
 from . import inputs as input_nodes
@@ -115,7 +115,7 @@ class ResectionPlanningSceneLogic:
         ``camera_node`` (a vtkMRMLCameraNode) gives the view; otherwise ``view_up`` and
         ``view_direction`` (LPS), else an anterior view.
         """
-        from liverplan.contour import initial_reference_points
+        from liverplan.stages.contour import initial_reference_points
 
         if camera_node is not None:
             view_up, view_direction = adapters.camera_view_lps(camera_node)
@@ -277,7 +277,7 @@ class ResectionPlanningSceneLogic:
 
     def warnings_of(self, plan_nodes, plan: ResectionPlan | None = None) -> list[str]:
         """The plan's warnings after those of its case (input repairs, a tumour partly
-        outside the liver: :func:`liverplan.case.checked_case`)."""
+        outside the liver: :func:`liverplan.cases.case.checked_case`)."""
         plan_node = _plan_node(plan_nodes)
         try:
             case_warnings = list(self.case_of(plan_node).warnings)
@@ -518,7 +518,7 @@ class ResectionPlanningSceneLogic:
 
     def export_report(self, plan_nodes, folder, *, render: bool = False) -> dict:
         """Write the plan's output folder (plan.json, meshes, masks, report.html)."""
-        from liverplan.outputs import prepare_output_folder, write_plan_outputs
+        from liverplan.outputs.folders import prepare_output_folder, write_plan_outputs
 
         nodes = self.nodes_of(plan_nodes)
         plan = self.plan_of(nodes)

@@ -1,12 +1,22 @@
 """liverplan: parenchyma-sparing liver resection planning.
 
-The pipeline of METHOD.md, one module per stage (see DESIGN.md)::
+The package is grouped by layer; a layer imports only the layers above it in this list::
+
+    errors      the exception hierarchy (imports nothing of liverplan)
+    kernels     geometry kernels: meshes, distances, B-splines, EFA, grids, barriers
+    cases       a patient case: its structures, file formats and folder layouts, phantoms
+    stages      the stages of METHOD.md: contour, filling, surface, volumetry, margins
+    planning    plans: one or several resections, proposals, plan files, anatomical plans
+    outputs     reports, renders, resectograms, atomic output folders
+    cohort      batch planning and cohort statistics
+    cli         the ``liverplan`` command line
+
+Every module is also reachable by its own name, imported on first use, so
+``import liverplan`` stays fast::
 
     import liverplan as lp
-    case = lp.phantom.ellipsoid_case()
+    case = lp.phantom.ellipsoid_case()          # liverplan.cases.phantom
     pi, pe = lp.contour.initial_reference_points(case.liver, case.tumours)
-
-Submodules are imported on first use, so ``import liverplan`` stays fast.
 """
 
 from __future__ import annotations
@@ -14,7 +24,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .case import Case
+from .cases.case import Case
 from .errors import (
     InputError,
     InvalidPlanError,
@@ -25,48 +35,28 @@ from .errors import (
 
 __version__ = "0.1.0"
 
-_SUBMODULES = (
-    "barrier",
-    "batch",
-    "bspline",
-    "case",
-    "casefiles",
-    "cli",
-    "contour",
-    "distance",
-    "efa",
-    "errors",
-    "extension",
-    "filling",
-    "geometry",
-    "grids",
-    "io",
-    "layouts",
-    "margins",
-    "opengl",
-    "outputs",
-    "phantom",
-    "plan",
-    "planfile",
-    "preview",
-    "proposal",
-    "render",
-    "resections",
-    "report",
-    "resectogram",
-    "segments",
-    "sphere_search",
-    "stattests",
-    "study",
-    "surface",
-    "validation",
-    "volumetry",
-)
+#: The layer subpackages, in import order (each imports only those before it).
+LAYERS = ("kernels", "cases", "stages", "planning", "outputs", "cohort")
+
+#: {module name: path in the package}; ``lp.<name>`` imports it on first use.
+_SUBMODULES = {
+    "errors": "errors",
+    "cli": "cli",
+    **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "efa", "geometry", "grids", "validation")},
+    **{name: f"cases.{name}" for name in ("case", "casefiles", "io", "layouts", "names", "phantom")},
+    **{
+        name: f"stages.{name}"
+        for name in ("contour", "extension", "filling", "margins", "preview", "sphere_search", "surface", "volumetry")
+    },
+    **{name: f"planning.{name}" for name in ("plan", "planfile", "planner", "proposal", "resections", "segments")},
+    **{name: f"outputs.{name}" for name in ("folders", "opengl", "render", "report", "resectogram")},
+    **{name: f"cohort.{name}" for name in ("batch", "stattests", "study")},
+}
 # Names re-exported from submodules, resolved lazily: {public name: module}.
 _LAZY_NAMES = {
-    "plan_resection": "plan",
+    "plan_resection": "planner",
     "ResectionPlan": "plan",
-    "read_case": "io",
+    "read_case": "layouts",
     "propose_resections": "proposal",
     "Proposal": "proposal",
 }
@@ -79,16 +69,19 @@ __all__ = [
     "ResectionLeakError",
     "TumourCutError",
     "__version__",
+    *LAYERS,
     *_SUBMODULES,
     *_LAZY_NAMES,
 ]
 
 
 def __getattr__(name: str) -> Any:
-    if name in _SUBMODULES:
+    if name in LAYERS:
         return importlib.import_module(f".{name}", __name__)
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{_SUBMODULES[name]}", __name__)
     if name in _LAZY_NAMES:
-        module = importlib.import_module(f".{_LAZY_NAMES[name]}", __name__)
+        module = importlib.import_module(f".{_SUBMODULES[_LAZY_NAMES[name]]}", __name__)
         return getattr(module, name)
     raise AttributeError(f"module 'liverplan' has no attribute {name!r}")
 

@@ -63,7 +63,7 @@ def _vector(text: str) -> np.ndarray:
         raise argparse.ArgumentTypeError(f"expected X,Y,Z numbers, got {text!r}") from None
     if len(values) != 3 or not np.all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f"expected three finite numbers X,Y,Z, got {text!r}")
-    from .validation import MAX_COORDINATE_MM
+    from .kernels.validation import MAX_COORDINATE_MM
 
     if np.max(np.abs(values)) > MAX_COORDINATE_MM:
         raise argparse.ArgumentTypeError(f"coordinates beyond {MAX_COORDINATE_MM:g} mm in {text!r}: check the units")
@@ -254,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_case(args):
-    from .io import read_case, read_case_files
+    from .cases.layouts import read_case, read_case_files
 
     if getattr(args, "case_dir", None) is not None and args.liver is not None:
         raise InputError("give either CASE_DIR or --liver/--tumour files, not both")
@@ -269,8 +269,8 @@ def _load_case(args):
 
 
 def _plan_keywords(args) -> dict:
-    from .io import read_markups
-    from .validation import check_plan_sizes
+    from .cases.io import read_markups
+    from .kernels.validation import check_plan_sizes
 
     check_plan_sizes(grid=args.grid, mesh_resolution=args.resolution, contour_points=args.contour_points,
                      n_control=args.n_control)
@@ -310,8 +310,8 @@ def _add_resection_options(parser: argparse.ArgumentParser) -> None:
 
 def _with_resections(args, keywords: dict) -> dict:
     """The plan_resection keywords with the --resection / --plan-spec resections."""
-    from .io import read_markups
-    from .resections import parse_resection, read_plan_spec
+    from .cases.io import read_markups
+    from .planning.resections import parse_resection, read_plan_spec
 
     specs = [parse_resection(text, read_curve=read_markups) for text in args.resection]
     if args.plan_spec is not None:
@@ -334,9 +334,9 @@ def _add_resection_edits(parser: argparse.ArgumentParser) -> None:
 
 def _edited(plan, case, args):
     """The plan with the command line's edits of one resection applied."""
-    from .io import read_markups
-    from .plan import plan_resection
-    from .resections import parse_resection
+    from .cases.io import read_markups
+    from .planning.planner import plan_resection
+    from .planning.resections import parse_resection
 
     for text in args.control_point:
         head, _, point = text.partition("=")
@@ -375,7 +375,7 @@ def _parameters_of(resection) -> dict:
 
 
 def _finish(plan, case, args, *, report: bool, render: bool) -> dict:
-    from .outputs import prepare_output_folder, write_plan_outputs
+    from .outputs.folders import prepare_output_folder, write_plan_outputs
 
     plan.check_valid()
     volumetry = getattr(plan, "volumetry", None)
@@ -418,7 +418,7 @@ def _print_summary(summary: dict, args) -> None:
 
 
 def _run_plan(args) -> int:
-    from .plan import plan_resection
+    from .planning.planner import plan_resection
 
     _check_out(args)
     case = _load_case(args)
@@ -429,8 +429,8 @@ def _run_plan(args) -> int:
 
 
 def _run_demo(args) -> int:
-    from .phantom import ellipsoid_case
-    from .plan import plan_resection
+    from .cases.phantom import ellipsoid_case
+    from .planning.planner import plan_resection
 
     case = ellipsoid_case(tumours=DEMO_TUMOURS, name="demo-phantom")
     plan = plan_resection(case, progress=ProgressPrinter(quiet=args.quiet, label="demo"))
@@ -439,9 +439,9 @@ def _run_demo(args) -> int:
 
 
 def _run_info(args) -> int:
-    from .casefiles import case_from_manifest
-    from .io import case_info
-    from .layouts import infer_manifest
+    from .cases.casefiles import case_from_manifest
+    from .cases.io import case_info
+    from .cases.layouts import infer_manifest
 
     if args.manifest:
         # A draft even for an ambiguous folder: the user corrects it and saves it as case.json.
@@ -482,12 +482,13 @@ def _run_info(args) -> int:
 
 
 def _run_reevaluate(args) -> int:
-    from .io import case_from_ras, read_case
-    from .plan import ResectionPlan
+    from .cases.io import case_from_ras
+    from .cases.layouts import read_case
+    from .planning.plan import ResectionPlan
 
     _check_out(args)
     plan = ResectionPlan.from_json(args.plan_file)
-    from .validation import check_plan_sizes
+    from .kernels.validation import check_plan_sizes
 
     check_plan_sizes(grid=plan.parameters.grid, mesh_resolution=plan.parameters.mesh_resolution,
                      contour_points=plan.parameters.contour_points, n_control=plan.parameters.n_control)
@@ -503,8 +504,7 @@ def _run_reevaluate(args) -> int:
 def _run_study(args) -> int:
     from dataclasses import asdict
 
-    from .outputs import prepare_output_folder
-    from .study import (
+    from .cohort.study import (
         box_plots,
         compare,
         read_table,
@@ -512,12 +512,13 @@ def _run_study(args) -> int:
         write_results_csv,
         write_results_markdown,
     )
+    from .outputs.folders import prepare_output_folder
 
     rows = read_table(args.table)
     methods = {str(row.get("method") or "").strip() for row in rows} - {""}
     if len(methods) > 2 and "PSR" in methods:
         # A batch cohort: PSR against each anatomical plan (AR, AR-Couinaud), one folder each.
-        from .study import compare_with
+        from .cohort.study import compare_with
 
         pairs = {f"{other}_vs_PSR": found for other, found in compare_with(rows, "PSR", alpha=args.alpha).items()}
     else:
@@ -531,7 +532,7 @@ def _run_study(args) -> int:
         written += box_plots(rows, where, comparisons=comparisons, methods=comparisons[0].methods)
         document[sub] = comparisons
     if args.json:
-        from .planfile import json_types
+        from .planning.planfile import json_types
 
         found = {sub: [json_types(asdict(c)) for c in comparisons] for sub, comparisons in document.items()}
         print(json.dumps({"comparisons": found.get("", found), "outputs": [str(p) for p in written]}, indent=1))
@@ -543,7 +544,7 @@ def _run_study(args) -> int:
 
 
 def _run_batch(args) -> int:
-    from .batch import run_batch
+    from .cohort.batch import run_batch
 
     summary = run_batch(
         args.cases_dir, args.out, workers=args.workers, scheduler=args.scheduler, spacing_mm=args.spacing,
@@ -570,7 +571,7 @@ COMMANDS = {
 
 def _check_out(args) -> None:
     """Refuse an unusable --out before the (long) computation, not after it."""
-    from .outputs import check_output_folder
+    from .outputs.folders import check_output_folder
 
     check_output_folder(args.out, force=args.force)
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import liverplan as lp
-from liverplan import phantom, plan_resection
-from liverplan.geometry import points_of
-from liverplan.margins import in_liver_part
+from liverplan import layouts, phantom, plan_resection
+from liverplan.kernels.geometry import points_of
+from liverplan.stages.margins import in_liver_part
 
 MARGIN = 10.0
 RADIUS_MM = 60.0
@@ -195,7 +195,7 @@ def test_report_says_a_margin_loss_once():
     radius = np.linalg.norm(points_of(case.tumours[0]) - p_external, axis=1).max() + MARGIN
     plan = plan_resection(case, p_internal=p_external + radius * np.array([0.0, 0.0, -1.0]), p_external=p_external,
                           mesh_resolution=(100, 100), placement="paper")
-    assert any(lp.proposal.MARGIN_LOSS_PHRASE in w for w in plan.warnings)
+    assert any(lp.plan.MARGIN_LOSS_PHRASE in w for w in plan.warnings)
     text = report.report_html(plan, case, render=False)
     page = parse(text)
     assert text.count('id="margin-loss"') == 1
@@ -222,9 +222,9 @@ def test_command_line_plans_separated_tumours_with_one_resection_each(pair, tmp_
     assert min(m["min_mm"] for m in summary["margins"]) >= MARGIN
     assert (tmp_path / "auto" / "resection_surface_2.vtp").is_file()
     # One auto resection for tumour 2 next to a hand-placed sphere round tumour 1.
-    from liverplan.geometry import centre_of_mass
+    from liverplan.kernels.geometry import centre_of_mass
 
-    centre = centre_of_mass(io.read_case(folder).tumours[0])  # tumour 1 as the command line numbers it
+    centre = centre_of_mass(layouts.read_case(folder).tumours[0])  # tumour 1 as the command line numbers it
     direction = centre / np.linalg.norm(centre)
     sphere = f"sphere:pi={','.join(map(str, direction * 25.0))};pe={','.join(map(str, direction * 70.0))};tumours=1"
     assert main(["plan", str(folder), "--out", str(tmp_path / "mixed"), *common, "--resection", sphere,

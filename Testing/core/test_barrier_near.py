@@ -12,7 +12,7 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import barrier, volumetry
-from liverplan.geometry import polydata_from_arrays
+from liverplan.kernels.geometry import polydata_from_arrays
 
 
 def _naive_blocks(values, lowest, block):

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from liverplan import io, phantom
-from liverplan.batch import BRANCHES_FILE, PARAMETER_FILE, run_batch
+from liverplan.cohort.batch import BRANCHES_FILE, PARAMETER_FILE, run_batch
 
 
 def write_phantom_case(folder, **kwargs):

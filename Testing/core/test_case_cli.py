@@ -10,8 +10,8 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import io, phantom
-from liverplan.batch import BRANCHES_FILE, STATUS_FILE, run_batch
 from liverplan.cli import EXIT_INPUT, EXIT_OK, main
+from liverplan.cohort.batch import BRANCHES_FILE, STATUS_FILE, run_batch
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +116,7 @@ def test_batch_never_overwrites_without_force_and_compares_both_anatomical_plans
 def write_masks(folder, case, array):
     """TotalSegmentator layout of a territory phantom: liver, tumour, liver_segment_1..4."""
     x0, z0 = case.truth["split_mm"]
-    from liverplan.phantom import _voxel_centres
+    from liverplan.cases.phantom import _voxel_centres
 
     centres = _voxel_centres(case.liver_label)
     sector = 1 + 2 * (centres[..., 0] > x0) + (centres[..., 2] > z0)

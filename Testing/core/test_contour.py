@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 from liverplan import contour, efa, phantom
 from liverplan.errors import InputError
-from liverplan.geometry import enclosed_volume_mm3, points_of, polydata_from_arrays, triangles_of
+from liverplan.kernels.geometry import enclosed_volume_mm3, points_of, polydata_from_arrays, triangles_of
 
 SEMI_AXES = np.array([90.0, 70.0, 60.0])
 

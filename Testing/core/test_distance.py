@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from liverplan import phantom, plan_resection
-from liverplan.distance import ClosedSurface, closed_surface, exact_signed, signed_near
-from liverplan.geometry import points_of, triangles_of
-from liverplan.volumetry import case_labelmap
+from liverplan.kernels.distance import ClosedSurface, closed_surface, exact_signed, signed_near
+from liverplan.kernels.geometry import points_of, triangles_of
+from liverplan.stages.volumetry import case_labelmap
 
 
 @pytest.fixture(scope="module")

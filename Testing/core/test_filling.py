@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liverplan.bspline import averaging_knots
 from liverplan.errors import InputError
-from liverplan.filling import FilledGrid, Sphere, bspline_curve, fill_contour
-from liverplan.surface import fit_bezier
+from liverplan.kernels.bspline import averaging_knots
+from liverplan.stages.filling import FilledGrid, Sphere, bspline_curve, fill_contour
+from liverplan.stages.surface import fit_bezier
 
 RNG_SEED = 20240611
 
@@ -416,7 +416,7 @@ def test_filled_grid_is_read_only_and_array_like():
 
 def sphere_placements(liver, tumour):
     """The paper's initial reference points, then the external point moved and the radius changed."""
-    contour = pytest.importorskip("liverplan.contour", reason="liverplan.contour is not available yet")
+    contour = pytest.importorskip("liverplan.stages.contour", reason="liverplan.stages.contour is not available yet")
     p_internal, p_external = contour.initial_reference_points(liver, [tumour])
     yield p_internal, p_external
     for shift in ((20, 0, 0), (0, 20, 0), (0, -20, 0), (0, 0, 20), (0, 0, -20)):
@@ -428,8 +428,8 @@ def sphere_placements(liver, tumour):
 
 @pytest.mark.data
 def test_filling_never_folds_on_real_liver_contours(case_a_dir, caplog):
-    contour = pytest.importorskip("liverplan.contour", reason="liverplan.contour is not available yet")
-    efa = pytest.importorskip("liverplan.efa", reason="liverplan.efa is not available yet")
+    contour = pytest.importorskip("liverplan.stages.contour", reason="liverplan.stages.contour is not available yet")
+    efa = pytest.importorskip("liverplan.kernels.efa", reason="liverplan.kernels.efa is not available yet")
     import vtk
 
     def read(name):
@@ -445,7 +445,7 @@ def test_filling_never_folds_on_real_liver_contours(case_a_dir, caplog):
         smooth = efa.smooth_contour(loop.points, n_points=100)
         radius = float(np.linalg.norm(p_internal - p_external))
         for conform in (None, Sphere(tuple(p_external), radius)):
-            with caplog.at_level(logging.WARNING, logger="liverplan.filling"):
+            with caplog.at_level(logging.WARNING, logger="liverplan.stages.filling"):
                 grid = fill_contour(smooth, conform=conform)
             assert grid.folded_cells == 0, (p_internal, p_external, conform)
             if conform is None:

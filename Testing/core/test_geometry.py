@@ -7,7 +7,7 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import InputError, geometry, phantom
-from liverplan.case import Case
+from liverplan.cases.case import Case
 
 from .test_phantom import OBLIQUE
 

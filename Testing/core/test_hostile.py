@@ -173,7 +173,7 @@ def test_flipped_triangles_are_repaired_with_a_warning(tmp_path, clean, kind):
 @pytest.mark.parametrize("fraction", [0.0, 0.01, 0.3, 0.5, 0.7, 1.0])
 def test_orientation_repair_restores_the_outward_mesh_exactly(fraction):
     """Property: any set of flipped triangles, in a mesh of two separate solids, is undone."""
-    from liverplan.validation import orient_outward
+    from liverplan.kernels.validation import orient_outward
 
     clean_mesh = two_spheres((80.0, 0.0, 0.0))
     for seed in range(3):

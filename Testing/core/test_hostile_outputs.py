@@ -155,7 +155,7 @@ def test_a_plan_the_volumetry_finds_invalid_is_never_written(tmp_path):
     from liverplan import phantom
     from liverplan.cli import _finish
     from liverplan.errors import TumourCutError
-    from liverplan.plan import plan_resection
+    from liverplan.planning.planner import plan_resection
 
     case = phantom.ellipsoid_case(semi_axes_mm=(45.0, 35.0, 30.0), tumours=(((20.0, -5.0, 5.0), 8.0),),
                                   spacing_mm=(2.0, 2.0, 2.0), vessels=False, resolution=64)

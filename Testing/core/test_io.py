@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from liverplan import InputError, geometry, io, phantom
+from liverplan import InputError, geometry, io, layouts, phantom
 
 from .test_phantom import OBLIQUE
 
@@ -84,7 +84,7 @@ def test_case_from_separate_label_images(tmp_path, small_case):
     tumour.CopyInformation(small_case.liver_label)
     io.write_image(liver, tmp_path / "Liver.nii.gz")
     io.write_image(tumour, tmp_path / "tumor.nrrd")
-    case = io.read_case(tmp_path)
+    case = layouts.read_case(tmp_path)
     assert len(case.tumours) == 1
     assert geometry.is_closed(case.liver)
     assert geometry.enclosed_volume_mm3(case.liver) / 1000 == pytest.approx(small_case.truth["liver_ml"], rel=0.01)
@@ -101,7 +101,7 @@ def test_case_from_slicer_segmentation(tmp_path, small_case):
         seg.SetMetaData(f"Segment{index}_LabelValue", str(value))
         seg.SetMetaData(f"Segment{index}_Layer", "0")
     io.write_image(seg, tmp_path / "case.seg.nrrd")
-    case = io.read_case(tmp_path)
+    case = layouts.read_case(tmp_path)
     assert len(case.tumours) == 1
     label = sitk.GetArrayFromImage(case.labelmap())
     assert np.count_nonzero(label == 2) == np.count_nonzero(array == 2)
@@ -112,10 +112,10 @@ def test_case_from_slicer_segmentation(tmp_path, small_case):
 
 def test_read_case_errors(tmp_path):
     with pytest.raises(InputError, match="not a folder"):
-        io.read_case(tmp_path / "nope")
+        layouts.read_case(tmp_path / "nope")
     (tmp_path / "notes.txt").write_text("x")
     with pytest.raises(InputError, match="no liver file"):
-        io.read_case(tmp_path)
+        layouts.read_case(tmp_path)
 
 
 def test_atomic_write_leaves_old_file_on_failure(tmp_path):

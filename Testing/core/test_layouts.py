@@ -16,8 +16,8 @@ import SimpleITK as sitk
 import vtk
 
 from liverplan import InputError, geometry, io, layouts, phantom
-from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
-from liverplan.plan import plan_resection
+from liverplan.cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
+from liverplan.planning.planner import plan_resection
 
 TUMOURS = (((12.0, -5.0, 4.0), 7.0), ((-15.0, 6.0, -4.0), 5.0))
 PI, PE = np.array([0.0, 22.0, 0.0]), np.array([0.0, -70.0, 0.0])  # one sphere holds both tumours
@@ -126,7 +126,7 @@ def test_each_layout_gives_the_phantom_case_and_plan(tmp_path, source, reference
     ignored = {"totalsegmentator": "spleen.nii.gz", "lits": "volume-7.nii", "3d-ircadb": "bone.nrrd"}
     if layout in ignored:
         assert any(note.startswith(ignored[layout]) for note in manifest.ignored), manifest.ignored
-    read = io.read_case(folder, labels=labels)
+    read = layouts.read_case(folder, labels=labels)
     # Roles: the liver, two tumours (largest first), the layout's vessels.
     assert len(read.tumours) == 2
     assert set(read.vessels) == vessel_roles
@@ -145,7 +145,7 @@ def test_each_layout_gives_the_phantom_case_and_plan(tmp_path, source, reference
         assert mine.min_mm == pytest.approx(theirs.min_mm, abs=0.3)
     # The manifest info prints, saved as case.json and read again, gives the same case.
     (folder / layouts.MANIFEST_FILE).write_text(manifest.to_json())
-    again = io.read_case(folder)
+    again = layouts.read_case(folder)
     assert np.array_equal(sitk.GetArrayFromImage(again.labelmap()), array)
     assert set(again.vessels) == vessel_roles
 
@@ -163,7 +163,7 @@ def test_mesh_folder_gives_the_same_case_within_voxel_rounding(tmp_path, source,
     io.write_mesh(both, folder / "tumours.vtk")  # one file, two closed components: two tumours
     io.write_mesh(case.vessels["portal"], folder / "portal_vein.stl")
     io.write_mesh(case.vessels["hepatic"], folder / "hepatic_veins.ply")
-    read = io.read_case(folder)
+    read = layouts.read_case(folder)
     assert "named-files" in layouts.infer_manifest(folder).layout
     assert len(read.tumours) == 2 and set(read.vessels) == {"portal", "hepatic"}
     assert read.liver_label is None
@@ -181,7 +181,7 @@ def test_binary_tumour_mask_with_seven_blobs_is_seven_tumours(tmp_path):
     array = sitk.GetArrayFromImage(case.liver_label)
     write(tmp_path, "liver.nii.gz", array > 0, case.liver_label)
     write(tmp_path, "liver_tumor.nii.gz", array >= 2, case.liver_label)  # binary: one value, seven blobs
-    read = io.read_case(tmp_path)
+    read = layouts.read_case(tmp_path)
     assert len(read.tumours) == 7
     # Numbered by decreasing volume: the largest sphere first.
     centroids = np.array([geometry.centre_of_mass(t) for t in read.tumours])
@@ -229,7 +229,7 @@ def test_dicom_seg_written_by_highdicom_reads_with_frame_and_spacing(tmp_path):
     manifest = layouts.infer_manifest(folder)
     assert manifest.layout == "dicom-seg"
     assert manifest.files[0].labels == {"liver": (1,), "tumour": (2,)}  # the spleen is no liver structure
-    read = io.read_case(folder)
+    read = layouts.read_case(folder)
     back = read.liver_label
     assert np.allclose(back.GetSpacing(), label.GetSpacing(), atol=1e-6)
     assert np.allclose(back.GetDirection(), label.GetDirection(), atol=1e-6)
@@ -241,7 +241,7 @@ def test_dicom_seg_written_by_highdicom_reads_with_frame_and_spacing(tmp_path):
     assert len(read.tumours) == 1
     assert np.allclose(geometry.centre_of_mass(read.tumours[0]), case.truth["tumour_centres_mm"][0], atol=0.5)
     # Given as the command line's --liver file, the SEG is read the same way.
-    alone = io.read_case_files(liver=folder / "seg.dcm")
+    alone = layouts.read_case_files(liver=folder / "seg.dcm")
     assert np.array_equal(sitk.GetArrayFromImage(alone.labelmap()), sitk.GetArrayFromImage(read.labelmap()))
 
 
@@ -288,34 +288,34 @@ def test_ambiguous_folders_are_refused_with_the_candidates_and_a_manifest_resolv
     write(two, "liver.nii.gz", array > 0, case.liver_label)
     write(two, "liver_corrected.nrrd", array > 0, case.liver_label)
     with pytest.raises(InputError) as error:
-        io.read_case(two)
+        layouts.read_case(two)
     message = str(error.value)
     assert "two liver files" in message and "liver.nii.gz" in message and "liver_corrected.nrrd" in message
     assert "case.json" in message and '"role"' in message
     manifest = {"files": [{"path": "liver_corrected.nrrd", "role": "liver"}]}
     (two / "case.json").write_text(json.dumps(manifest))
-    assert io.read_case(two).sources["liver_label"].endswith("liver_corrected.nrrd")
+    assert layouts.read_case(two).sources["liver_label"].endswith("liver_corrected.nrrd")
 
     double = tmp_path / "double-role"
     write(double, "liver.nii.gz", array > 0, case.liver_label)
     write(double, "tumour_portal.nii.gz", array >= 2, case.liver_label)
     with pytest.raises(InputError, match=r"tumour_portal.nii.gz: its name matches tumour and portal"):
-        io.read_case(double)
+        layouts.read_case(double)
 
     unknown = tmp_path / "unknown-value"
     write(unknown, "labels.nii.gz", np.where(array == 3, 5, array), case.liver_label)
     with pytest.raises(InputError, match=r"label value\(s\) 5 \(\d+ voxels\) have no role"):
-        io.read_case(unknown, labels="liver=1,tumour=2")
-    assert len(io.read_case(unknown, labels="liver=1,tumour=2,tumour=5").tumours) == 2
+        layouts.read_case(unknown, labels="liver=1,tumour=2")
+    assert len(layouts.read_case(unknown, labels="liver=1,tumour=2,tumour=5").tumours) == 2
 
     several = tmp_path / "liver-with-values"
     write(several, "liver.nii.gz", array, case.liver_label)
     with pytest.raises(InputError, match="several label values"):
-        io.read_case(several)
+        layouts.read_case(several)
     (several / "case.json").write_text(json.dumps(
         {"files": [{"path": "liver.nii.gz", "role": "labels", "labels": {"liver": [1], "tumour": [2, 3]}}]}
     ))
-    assert np.array_equal(sitk.GetArrayFromImage(io.read_case(several).labelmap()), array)
+    assert np.array_equal(sitk.GetArrayFromImage(layouts.read_case(several).labelmap()), array)
 
 
 def test_liver_mesh_and_liver_label_must_agree(tmp_path, source):
@@ -326,7 +326,7 @@ def test_liver_mesh_and_liver_label_must_agree(tmp_path, source):
     io.write_mesh(case.tumours[0], folder / "tumour.vtk")
     # A 0/255 liver mask beside the mesh is the liver, not "tumour 255".
     write(folder, "liver_mask.nrrd", 255 * (array > 0), case.liver_label)
-    read = io.read_case(folder)
+    read = layouts.read_case(folder)
     assert len(read.tumours) == 1
     assert set(np.unique(sitk.GetArrayFromImage(read.labelmap()))) == {0, LIVER_VALUE}
     # The same mask 15 mm off: refused, naming both files.
@@ -334,7 +334,7 @@ def test_liver_mesh_and_liver_label_must_agree(tmp_path, source):
     shifted.SetOrigin(tuple(np.array(shifted.GetOrigin()) + (15.0, 0.0, 0.0)))
     io.write_image(shifted, folder / "liver_mask.nrrd")
     with pytest.raises(InputError, match=r"liver.vtk .* liver_mask.nrrd .* do not describe the same liver"):
-        io.read_case(folder)
+        layouts.read_case(folder)
     # A tumour label on another grid than the liver label is placed by its own geometry, not
     # read by array shape: resampled onto the liver grid, with a warning, where it really is.
     other = tmp_path / "grids"
@@ -342,7 +342,7 @@ def test_liver_mesh_and_liver_label_must_agree(tmp_path, source):
     moved = image_like(array >= 2, case.liver_label)
     moved.SetOrigin(tuple(np.array(moved.GetOrigin()) + (20.0, 0.0, 0.0)))
     io.write_image(moved, other / "liver_tumor.nii.gz")
-    read = io.read_case(other)
+    read = layouts.read_case(other)
     assert any("resampled onto the liver image's grid" in w for w in read.warnings)
     assert geometry.centre_of_mass(read.tumours[0]) - geometry.centre_of_mass(case.tumours[0]) == pytest.approx(
         (20.0, 0.0, 0.0), abs=1.0)
@@ -352,11 +352,11 @@ def test_explicit_files_may_be_label_images(tmp_path, source):
     case, array, _ = source
     liver = write(tmp_path, "liver.nrrd", array > 0, case.liver_label)
     tumour = write(tmp_path, "t.nrrd", array >= 2, case.liver_label)
-    read = io.read_case_files(liver=liver, tumours=[tumour])
+    read = layouts.read_case_files(liver=liver, tumours=[tumour])
     assert len(read.tumours) == 2
     assert np.array_equal(sitk.GetArrayFromImage(read.labelmap()), array)
     labels = write(tmp_path, "all.nii.gz", array, case.liver_label)
-    assert len(io.read_case_files(liver=labels, labels="liverplan").tumours) == 2
+    assert len(layouts.read_case_files(liver=labels, labels="liverplan").tumours) == 2
 
 
 def test_label_specifications():
@@ -376,7 +376,7 @@ def test_real_case_a_folder_reads_as_before(case_a_dir):
         "liver.vtk": "liver", "liver_tumours.vtk": "tumour", "liver_cysts.vtk": "cyst",
         "portal_vein.vtk": "portal", "hepatic_veins.vtk": "hepatic",
     }
-    case = io.read_case(case_a_dir)
+    case = layouts.read_case(case_a_dir)
     assert sorted(case.sources) == ["hepatic", "liver", "portal", "tumour:liver_tumours.vtk"]
     assert case.liver_label is None and case.segments is None and len(case.tumours) == 1
     assert geometry.enclosed_volume_mm3(case.liver) / 1000 == pytest.approx(2316.2, abs=0.05)
@@ -398,10 +398,10 @@ def test_manifest_frame_ras_converts_mesh_files_only(tmp_path):
     write(tmp_path, "liver_label.nrrd", array > 0, case.liver_label)
     write(tmp_path, "tumours.nrrd", array >= 2, case.liver_label)
     with pytest.raises(InputError, match="do not describe the same liver"):
-        io.read_case(tmp_path)  # read as LPS, the mesh is mirrored: refused, not chosen
+        layouts.read_case(tmp_path)  # read as LPS, the mesh is mirrored: refused, not chosen
     manifest = layouts.infer_manifest(tmp_path).to_dict() | {"frame": "RAS"}
     (tmp_path / "case.json").write_text(json.dumps(manifest))
-    read = io.read_case(tmp_path)
+    read = layouts.read_case(tmp_path)
     assert np.allclose(geometry.centre_of_mass(read.liver), geometry.centre_of_mass(case.liver), atol=1e-6)
     # The tumours come from the label image (LPS): not flipped.
     centres = np.array([geometry.centre_of_mass(t) for t in read.tumours])
@@ -443,7 +443,7 @@ def test_ircadb_patient_folder_of_dicom_series(tmp_path, source):
     assert manifest.layout == "3d-ircadb"
     assert {f.path: f.role for f in manifest.files} == {"liver": "liver", "livertumor01": "tumour",
                                                         "livertumor02": "tumour", "portalvein": "portal"}
-    read = io.read_case(tmp_path / "3Dircadb1.1")
+    read = layouts.read_case(tmp_path / "3Dircadb1.1")
     assert np.allclose(read.liver_label.GetSpacing(), case.liver_label.GetSpacing(), atol=1e-5)
     assert np.allclose(read.liver_label.GetOrigin(), case.liver_label.GetOrigin(), atol=1e-4)
     assert np.array_equal(sitk.GetArrayFromImage(read.labelmap()), array)
@@ -459,7 +459,7 @@ def test_couinaud_label_image_gives_the_liver_and_its_segments(tmp_path, source)
     write(tmp_path, "tumours.nii.gz", array >= 2, case.liver_label)
     manifest = layouts.infer_manifest(tmp_path)
     assert {f.path: f.role for f in manifest.files} == {"couinaud.nii.gz": "labels", "tumours.nii.gz": "tumour"}
-    read = io.read_case(tmp_path)
+    read = layouts.read_case(tmp_path)
     assert np.array_equal(sitk.GetArrayFromImage(read.labelmap()), array)  # the liver is the segments' union
     assert np.array_equal(sitk.GetArrayFromImage(read.segments), sector)
     info = io.case_info(read)
@@ -474,4 +474,4 @@ def test_a_tumour_mask_outside_the_liver_is_refused(tmp_path, source):
     write(tmp_path, "liver.nii.gz", array > 0, case.liver_label)
     write(tmp_path, "liver_tumor.nii.gz", (array >= 2) | tumour, case.liver_label)
     with pytest.raises(InputError, match=r"tumour 3 \(0.22 ml at .*\) lies outside the liver mask"):
-        io.read_case(tmp_path)
+        layouts.read_case(tmp_path)

@@ -13,8 +13,8 @@ import vtk
 
 from liverplan import phantom
 from liverplan.errors import InputError
-from liverplan.geometry import points_of, polydata_from_arrays, triangles_of
-from liverplan.margins import (
+from liverplan.kernels.geometry import points_of, polydata_from_arrays, triangles_of
+from liverplan.stages.margins import (
     DISTANCE_ARRAY,
     RISK_ARRAY,
     clip_inside,
@@ -99,7 +99,7 @@ def _cube(centre, half: float) -> vtk.vtkPolyData:
     source.SetYLength(2 * half)
     source.SetZLength(2 * half)
     source.Update()
-    from liverplan.geometry import clean_triangulate
+    from liverplan.kernels.geometry import clean_triangulate
 
     return clean_triangulate(source.GetOutput())
 
@@ -279,13 +279,13 @@ def test_real_case_margin_equals_brute_force_and_meets_vessels(case_a):
 def test_signed_distances_by_sign_propagation_equal_the_exact_ones():
     """The mesh-connectivity shortcut of distance.signed_near: exact within the band,
     the exact sign and a lower bound above the band elsewhere."""
-    from liverplan.distance import ClosedSurface, longest_edge, signed_near
+    from liverplan.kernels.distance import ClosedSurface, longest_edge, signed_near
 
     liver = phantom.liver_like_case(resolution=96).liver
     # A wavy sheet through the non-convex liver: parts inside, outside and in the groove.
     u, v = np.meshgrid(np.linspace(-130, 130, 120), np.linspace(-100, 100, 90), indexing="ij")
     sheet = np.stack([u, v, 25 + 20 * np.sin(u / 25) * np.cos(v / 30)], axis=-1).reshape(-1, 3)
-    from liverplan.grids import grid_triangles
+    from liverplan.kernels.grids import grid_triangles
 
     mesh = polydata_from_arrays(sheet, grid_triangles(120, 90))
     solid = ClosedSurface(liver, "liver")
@@ -312,7 +312,7 @@ def test_margin_map_is_exact_within_its_reach_and_bounded_beyond(fine_tumour):
     assert np.allclose(exact, analytic, atol=0.01)
     within = exact < 20.0
     np.testing.assert_array_equal(values[within], exact[within])
-    from liverplan.distance import closed_surface
+    from liverplan.kernels.distance import closed_surface
 
     slack = closed_surface(fine_tumour, "tumour").corner_bound
     assert np.all(values[~within] >= 20.0) and np.all(values[~within] <= exact[~within] + slack)

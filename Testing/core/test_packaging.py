@@ -38,11 +38,11 @@ def test_listed_resources_exist():
 
 
 def test_importing_every_module_loads_no_slicer_or_qt():
-    modules = sorted(p.stem for p in (MODULE_DIR / "liverplan").glob("*.py") if p.stem != "__init__")
+    modules = sorted(package_modules())
     code = (
         "import importlib, sys\n"
         f"for name in {modules!r}:\n"
-        "    importlib.import_module('liverplan.' + name)\n"
+        "    importlib.import_module(name)\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in {'slicer', 'qt', 'ctk', 'sitkUtils', 'PythonQt', 'mrml'})\n"
         "print(','.join(bad))\n"
     )
@@ -66,8 +66,22 @@ def test_extension_cmake_has_the_index_fields():
     assert 'set(EXTENSION_CATEGORY "Planning")' in text  # an Extensions Index category
 
 
+def package_modules() -> dict[str, Path]:
+    """{dotted module name: file} of every module of liverplan, subpackages included."""
+    root = MODULE_DIR / "liverplan"
+    modules = {}
+    for path in root.rglob("*.py"):
+        if "__pycache__" in path.parts:
+            continue
+        parts = ("liverplan", *path.relative_to(root).with_suffix("").parts)
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return modules
+
+
 def test_every_module_is_reachable_from_the_package():
-    modules = {p.stem for p in (MODULE_DIR / "liverplan").glob("*.py") if p.stem != "__init__"}
-    assert modules == set(liverplan._SUBMODULES)
-    for name in modules:
-        assert getattr(liverplan, name).__name__ == f"liverplan.{name}"
+    stages = {name for name in package_modules() if name.count(".") >= 1 and name.split(".")[-1] not in liverplan.LAYERS}
+    assert {name.split(".")[-1] for name in stages} == set(liverplan._SUBMODULES)
+    for name in stages:
+        assert getattr(liverplan, name.split(".")[-1]).__name__ == name
+    for layer in liverplan.LAYERS:
+        assert getattr(liverplan, layer).__name__ == f"liverplan.{layer}"

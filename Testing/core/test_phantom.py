@@ -7,7 +7,7 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import InputError, geometry, phantom
-from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
+from liverplan.cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
 
 
 def rotation(ax: float, ay: float, az: float) -> np.ndarray:

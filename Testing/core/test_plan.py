@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from liverplan import InputError, ResectionPlan, geometry, phantom, plan_resection
-from liverplan.planfile import SCHEMA_VERSION
+from liverplan.planning.planfile import SCHEMA_VERSION
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ import pytest
 
 from liverplan import InputError, ResectionPlan, io, phantom, plan_resection
 from liverplan.cli import EXIT_INPUT, EXIT_INVALID_PLAN, EXIT_OK
-from liverplan.planfile import SCHEMA_VERSION
+from liverplan.planning.planfile import SCHEMA_VERSION
 
 ROOT = Path(__file__).resolve().parents[2]
 V1_FIXTURE = Path(__file__).parent / "data" / "plan-v1-ellipsoid.json"

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from liverplan import phantom, plan_resection
-from liverplan.distance import ClosedSurface, exact_signed
 from liverplan.errors import InputError
-from liverplan.geometry import points_of
-from liverplan.margins import DISTANCE_ARRAY, RISK_ARRAY
-from liverplan.preview import DragPreview
+from liverplan.kernels.distance import ClosedSurface, exact_signed
+from liverplan.kernels.geometry import points_of
+from liverplan.stages.margins import DISTANCE_ARRAY, RISK_ARRAY
+from liverplan.stages.preview import DragPreview
 
 
 def exact_distances(points, tumours):
@@ -111,7 +111,7 @@ def test_bad_inputs_are_refused(demo):
 
 def _field_errors(mesh, count=20000):
     """Interpolated minus exact distances at random points of the field's box within its range, outside."""
-    from liverplan.preview import DistanceField
+    from liverplan.stages.preview import DistanceField
 
     solid = ClosedSurface(mesh, "tumour")
     field = DistanceField(solid, reach_mm=20.5, tolerance_mm=0.5)
@@ -153,7 +153,7 @@ def test_rank_one_moves_match_a_fresh_mesh(demo):
 def test_trilinear_matches_scipy():
     from scipy import ndimage
 
-    from liverplan.preview import _trilinear
+    from liverplan.stages.preview import _trilinear
 
     rng = np.random.default_rng(0)
     values = rng.normal(size=(7, 9, 11)).astype(np.float32)

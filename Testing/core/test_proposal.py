@@ -17,8 +17,8 @@ from scipy.optimize import minimize_scalar
 
 import liverplan as lp
 from liverplan import phantom
-from liverplan.case import FIRST_TUMOUR_VALUE, LIVER_VALUE, Case
-from liverplan.geometry import clean_triangulate
+from liverplan.cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE, Case
+from liverplan.kernels.geometry import clean_triangulate
 
 MARGIN = 10.0
 

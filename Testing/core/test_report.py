@@ -1,4 +1,4 @@
-"""liverplan.report and liverplan.render: self-contained HTML, numbers, renders, no-GL fallback."""
+"""liverplan.outputs.report and liverplan.outputs.render: self-contained HTML, numbers, renders, no-GL fallback."""
 
 from __future__ import annotations
 
@@ -343,7 +343,7 @@ def test_loaded_plan_renders_from_its_surface(plan, case, gl, tmp_path):
 
 
 def test_resected_side_from_masks_and_from_the_surface_agree(plan, case):
-    from liverplan.geometry import centre_of_mass, points_of
+    from liverplan.kernels.geometry import centre_of_mass, points_of
 
     points = points_of(case.liver)
     from_masks = render._resected_side(plan, case, points, plan.surface_mesh) > 0
@@ -370,8 +370,8 @@ def planar_plan(case, offset_mm: float):
     """A plan whose surface is the plane ``offset_mm`` beyond the tumour, towards the nearest
     liver surface, clipped to the liver; no volumetry (as for a plan loaded from a file)."""
     from liverplan import margins, surface
-    from liverplan.geometry import centre_of_mass, points_of
-    from liverplan.plan import PlanParameters
+    from liverplan.kernels.geometry import centre_of_mass, points_of
+    from liverplan.planning.plan import PlanParameters
 
     tumour = points_of(case.tumours[0])
     centre = centre_of_mass(case.tumours[0])

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from liverplan import InputError, opengl, phantom, plan_resection, render, report
-from liverplan.geometry import points_of
+from liverplan.kernels.geometry import points_of
 
 from .test_report import parse
 
@@ -188,8 +188,8 @@ def test_printed_report_has_the_resectogram_the_renders_and_no_broken_image(plan
 
 
 def test_clip_to_inside_cuts_on_the_closed_surface():
-    from liverplan.distance import ClosedSurface, exact_signed, triangle_areas
-    from liverplan.geometry import polydata_from_arrays, triangles_of
+    from liverplan.kernels.distance import ClosedSurface, exact_signed, triangle_areas
+    from liverplan.kernels.geometry import polydata_from_arrays, triangles_of
 
     ball = phantom.sphere_mesh((0.0, 0.0, 0.0), 30.0, resolution=128)
     # A coarse plane (10 mm cells) at z = 12: a linear clip would cut chords of the circle.

@@ -1,4 +1,4 @@
-"""liverplan.resectogram: distances over the (u, v) square against analytic phantoms and
+"""liverplan.outputs.resectogram: distances over the (u, v) square against analytic phantoms and
 against the plan's own margins and vessel contacts on the real liver-case-a."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from scipy import ndimage
 
 import liverplan as lp
 from liverplan import Case, InputError, phantom
-from liverplan.distance import ClosedSurface, exact_signed
-from liverplan.plan import PlanParameters, ResectionPlan
-from liverplan.surface import BezierSurface
+from liverplan.kernels.distance import ClosedSurface, exact_signed
+from liverplan.planning.plan import PlanParameters, ResectionPlan
+from liverplan.stages.surface import BezierSurface
 
 SEMI_AXES = np.array([90.0, 70.0, 60.0])
 TUMOUR_CENTRE, TUMOUR_RADIUS = np.array([30.0, -15.0, 10.0]), 15.0
@@ -64,7 +64,7 @@ def plane_point(u, v):
 
 
 def test_the_package_exposes_a_callable_module(rg):
-    assert lp.resectogram.__name__ == "liverplan.resectogram"
+    assert lp.resectogram.__name__ == "liverplan.outputs.resectogram"
     assert callable(lp.resectogram) and lp.resectogram.Resectogram is type(rg)
     with pytest.raises(dataclasses.FrozenInstanceError):
         rg.min_margin_mm = 0.0
@@ -135,7 +135,7 @@ def test_the_vessel_crossing_is_marked_where_the_vessel_meets_the_plane(rg):
 
 
 def test_image_colours_follow_the_margin_steps(rg):
-    from liverplan.render import margin_colours
+    from liverplan.outputs.render import margin_colours
 
     size = 241
     image = rg.image("tumour", size=size)
@@ -238,7 +238,7 @@ def test_real_case_smallest_margin_agrees_with_the_plan(real_plan, real_rg, case
 @pytest.mark.data
 def test_real_case_render_draws_only_the_surface_inside_the_liver(real_plan, case_a):
     from liverplan import render
-    from liverplan.geometry import points_of
+    from liverplan.kernels.geometry import points_of
 
     liver = ClosedSurface(case_a.liver, "liver")
     voxel_mm = max(real_plan.volumes["spacing_mm"])
@@ -246,7 +246,7 @@ def test_real_case_render_draws_only_the_surface_inside_the_liver(real_plan, cas
     signed = exact_signed(liver.distance, points_of(real_plan.surface_mesh))
     assert signed.max() > 10.0 * voxel_mm
     # The sides found with few exact distances are those of the exact distance everywhere.
-    from liverplan.geometry import triangles_of
+    from liverplan.kernels.geometry import triangles_of
 
     inside = render._inside(liver, points_of(real_plan.surface_mesh), triangles_of(real_plan.surface_mesh))
     np.testing.assert_array_equal(inside, signed <= 0)

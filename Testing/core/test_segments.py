@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from liverplan import InputError, geometry, phantom, segments
-from liverplan.case import LIVER_VALUE
+from liverplan import InputError, geometry, layouts, phantom, segments
+from liverplan.cases.case import LIVER_VALUE
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +140,7 @@ def centred_plan(centred, centred_territories):
 def test_ar_plan_of_a_tumour_in_one_sector_resects_exactly_that_sector(
     centred, centred_territories, centred_plan
 ):
-    from liverplan.volumetry import Volumetry
+    from liverplan.stages.volumetry import Volumetry
 
     plan = centred_plan
     assert centred.truth["tumour_territories"] == [["left-superior"]]
@@ -163,7 +163,7 @@ def test_ar_plan_of_a_tumour_in_one_sector_resects_exactly_that_sector(
 
 
 def test_ar_margin_is_the_distance_to_the_cut_inside_the_liver(centred, centred_plan):
-    from liverplan.margins import Margin
+    from liverplan.stages.margins import Margin
 
     (margin,) = centred_plan.margins
     assert isinstance(margin, Margin)
@@ -243,7 +243,6 @@ def test_bad_plan_inputs_are_refused(centred, centred_territories):
 
 def test_couinaud_segments_from_a_case_folder_are_the_territories(tmp_path):
     """Segments S1..S4 are the phantom's four sectors: the plan removes the tumour-holding ones, exactly."""
-    from liverplan import io
 
     from .test_case_cli import write_masks
 
@@ -251,7 +250,7 @@ def test_couinaud_segments_from_a_case_folder_are_the_territories(tmp_path):
     case = phantom.territory_case((60, 45, 40), (((2.0, 0.0, 16.0), 8.0),), spacing_mm=1.5)
     array = sitk.GetArrayFromImage(case.liver_label)
     sector = write_masks(tmp_path, case, array)
-    read = io.read_case(tmp_path)
+    read = layouts.read_case(tmp_path)
     assert read.segments is not None
     territories = segments.couinaud_territories(read.labelmap(), read.segments)
     assert territories.names == ("S1", "S2", "S3", "S4")

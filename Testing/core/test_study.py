@@ -13,7 +13,7 @@ import pytest
 from scipy import stats
 
 from liverplan import InputError, study
-from liverplan.stattests import paired_t_test, signed_rank_test
+from liverplan.cohort.stattests import paired_t_test, signed_rank_test
 
 
 def _long_rows(first, second, *, metric="resected_ml", methods=("AR", "PSR")):
@@ -276,7 +276,7 @@ def test_box_plot_png_is_produced_and_not_blank(tmp_path):
 
 def test_import_needs_neither_matplotlib_nor_pandas():
     code = (
-        "import sys, liverplan.study; assert 'matplotlib' not in sys.modules and 'pandas' not in sys.modules"
+        "import sys, liverplan.cohort.study; assert 'matplotlib' not in sys.modules and 'pandas' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 

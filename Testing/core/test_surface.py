@@ -12,11 +12,11 @@ from geomdl import BSpline as GeomdlBSpline
 from scipy.interpolate import NdBSpline
 from vtk.util.numpy_support import vtk_to_numpy
 
-from liverplan.bspline import approximation_knots, basis_matrix, bernstein_matrix
 from liverplan.errors import InputError
-from liverplan.filling import FilledGrid, Sphere, fill_contour
-from liverplan.geometry import edge_counts, points_of, triangles_of
-from liverplan.surface import BezierSurface, BSplineSurface, fit_bezier, fit_bspline, surface_from_dict
+from liverplan.kernels.bspline import approximation_knots, basis_matrix, bernstein_matrix
+from liverplan.kernels.geometry import edge_counts, points_of, triangles_of
+from liverplan.stages.filling import FilledGrid, Sphere, fill_contour
+from liverplan.stages.surface import BezierSurface, BSplineSurface, fit_bezier, fit_bspline, surface_from_dict
 
 RNG_SEED = 7
 

@@ -16,9 +16,9 @@ from scipy import ndimage
 
 from liverplan import phantom
 from liverplan.errors import InputError, InvalidPlanError, ResectionLeakError
-from liverplan.geometry import index_to_physical, polydata_from_arrays
-from liverplan.margins import signed_distances
-from liverplan.volumetry import barrier_mask, resection_volumes
+from liverplan.kernels.geometry import index_to_physical, polydata_from_arrays
+from liverplan.stages.margins import signed_distances
+from liverplan.stages.volumetry import barrier_mask, resection_volumes
 
 SEMI_AXES = np.array([60.0, 45.0, 40.0])
 TUMOUR = ((25.0, -10.0, 5.0), 10.0)

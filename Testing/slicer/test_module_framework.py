@@ -283,7 +283,7 @@ def case_a_reference_points(case):
     along the paper's direction, the sphere holding the tumour with a 10 mm margin (the
     automatic placement cuts this large, central tumour)."""
     from liverplan import geometry
-    from liverplan.contour import initial_reference_points
+    from liverplan.stages.contour import initial_reference_points
 
     _, p_external = initial_reference_points(case.liver, case.tumours)
     centre = geometry.centre_of_mass(case.tumours[0])
@@ -297,8 +297,8 @@ def case_a_reference_points(case):
 @pytest.mark.slow
 def test_liver_case_a_as_one_segmentation_plans_like_plan_resection(module, scene, case_a_dir, case_a):
     import liverplan
-    from liverplan.geometry import enclosed_volume_mm3
-    from liverplan.io import read_mesh
+    from liverplan.cases.io import read_mesh
+    from liverplan.kernels.geometry import enclosed_volume_mm3
     from LiverResectionPlanningLib.inputs import add_segmentation
 
     meshes = {name: read_mesh(case_a_dir / file) for name, file in CASE_A_SEGMENTS.items()}

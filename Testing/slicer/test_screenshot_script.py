@@ -15,14 +15,14 @@ from pathlib import Path
 import pytest
 
 from liverplan import io, phantom
-from liverplan.render import opengl_backend
+from liverplan.outputs.render import opengl_backend
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "screenshot.py"
 
 
 def test_the_screenshot_script_renders_a_phantom_plan(tmp_path):
     if opengl_backend() is None:
-        pytest.skip("offscreen rendering needs EGL or OSMesa (see liverplan.render.opengl_available)")
+        pytest.skip("offscreen rendering needs EGL or OSMesa (see liverplan.outputs.render.opengl_available)")
     case = phantom.ellipsoid_case(semi_axes_mm=(50, 40, 35), tumours=(((18, -5, 4), 8.0),), resolution=64, vessels=False)
     folder = tmp_path / "case"
     folder.mkdir()

@@ -14,7 +14,7 @@ import vtk
 from vtk.util import numpy_support
 
 from liverplan import InputError, phantom
-from liverplan.geometry import enclosed_volume_mm3, points_of
+from liverplan.kernels.geometry import enclosed_volume_mm3, points_of
 
 from .conftest import slicer_or_skip
 

@@ -1,5 +1,5 @@
 """A case built from scene nodes goes through the checks of cases read from files
-(:func:`liverplan.case.checked_case`): repairs are warnings shown with the plan's
+(:func:`liverplan.cases.case.checked_case`): repairs are warnings shown with the plan's
 warnings, inputs that cannot be planned are refused with a message.
 
 Oracles: the same checks run on the LPS case directly, the orientation of the repaired
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from liverplan import InputError, phantom
-from liverplan.case import checked_case
-from liverplan.geometry import enclosed_volume_mm3, points_of, polydata_from_arrays, triangles_of
+from liverplan.cases.case import checked_case
+from liverplan.kernels.geometry import enclosed_volume_mm3, points_of, polydata_from_arrays, triangles_of
 
 from .conftest import slicer_or_skip
 

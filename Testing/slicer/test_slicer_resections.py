@@ -222,7 +222,7 @@ def test_two_resections_on_the_real_case_in_the_scene(scene, case_a):
     with both, and each resection's smallest-margin line is its margin."""
     import dataclasses
 
-    from liverplan.geometry import centre_of_mass
+    from liverplan.kernels.geometry import centre_of_mass
     from LiverResectionPlanningLib.resectogram_view import RESECTOGRAM_VIEW
 
     centre = np.array([-65.56, -94.35, -295.29])

@@ -18,9 +18,9 @@ from vtk.util import numpy_support
 
 import liverplan
 from liverplan import phantom
-from liverplan.contour import initial_reference_points
-from liverplan.geometry import enclosed_volume_mm3, lines_of, points_of
-from liverplan.io import write_image, write_mesh
+from liverplan.cases.io import write_image, write_mesh
+from liverplan.kernels.geometry import enclosed_volume_mm3, lines_of, points_of
+from liverplan.stages.contour import initial_reference_points
 
 from .conftest import slicer_or_skip
 
@@ -161,7 +161,7 @@ def test_plan_in_scene_equals_plan_resection_on_the_lps_case(scene, asymmetric_c
     model = nodes.resection_model.GetPolyData()
     model_points = numpy_support.vtk_to_numpy(model.GetPoints().GetData()) * FLIP
     assert 0 < len(model_points) < direct.surface_mesh.GetNumberOfPoints()
-    from liverplan.distance import ClosedSurface, exact_signed
+    from liverplan.kernels.distance import ClosedSurface, exact_signed
 
     liver = ClosedSurface(asymmetric_case.liver, "liver")
     assert exact_signed(liver.distance, model_points).max() < 1.5 * np.sqrt(3)  # 1.5 mm voxels

@@ -1,0 +1,5 @@
+"""A patient case: its structures (:class:`~liverplan.cases.case.Case`), file formats,
+folder layouts and manifests, and synthetic phantoms with exact ground truth.
+
+Imports :mod:`liverplan.kernels` only.
+"""

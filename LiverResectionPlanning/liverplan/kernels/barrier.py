@@ -1,0 +1,556 @@
+"""The resection surface as a gap-free barrier on a voxel grid (METHOD.md section 5).
+
+The surface's triangles are scan-converted along the three index axes of the grid: every
+crossing of a triangle with a segment joining two face-neighbour voxel centres marks one
+end of the segment. No face-connected path of unmarked voxels can then pass through the
+surface, at any surface orientation and any grid (origin, anisotropic spacing, oblique
+direction); the derivation is in docs/algorithms.md, "Volumetry". This module also knows,
+from the same crossings, which face steps the surface touches: the side of each barrier
+voxel and the detection of a growth that reached both sides follow from that.
+
+Indices are SimpleITK's (i, j, k); flat indices are numpy's C order of (k, j, i) arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import SimpleITK as sitk
+import vtk
+
+from .distance import triangle_mesh
+from .geometry import index_to_physical_matrix, physical_to_index
+
+__all__ = ["SurfaceCrossings", "surface_crossings", "barrier_mask"]
+
+
+#: For the scan along index axis a, the two other axes (b, c) in cyclic order, so that the
+#: 2D cross product in (b, c) is the a-component of the triangle's normal.
+_OTHER_AXES = ((1, 2), (2, 0), (0, 1))
+#: Barycentric slack of the inclusive point-in-triangle test (relative to the triangle),
+#: far above rounding: a lattice line on a shared edge or vertex is taken by every triangle.
+_BARYCENTRIC_SLACK = 1e-9
+#: A crossing this close (in voxels) to a voxel centre is on that centre.
+_ON_CENTRE = 1e-9
+#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory.
+_CHUNK = 2_000_000
+
+
+class SurfaceCrossings(NamedTuple):
+    """Crossings of a triangle mesh with the axis-aligned segments joining face-neighbour
+    voxel centres of a grid (continuous index space, one row per crossing).
+
+    Attributes
+    ----------
+    axis : (h,) int ndarray
+        Index axis of the segment: 0 = i, 1 = j, 2 = k (SimpleITK order).
+    index : (h, 3) float ndarray
+        The crossing point in continuous (i, j, k) indices.
+    sign : (h,) int ndarray
+        +1 when the triangle's normal (physical space, right-hand winding) points towards
+        increasing index along ``axis``, -1 otherwise.
+    on_centre : (h,) bool ndarray
+        The crossing is (within 1e-9 voxel) a voxel centre.
+    marked : (h, 3) int ndarray
+        The (i, j, k) voxel made barrier for this crossing: the centre itself when
+        ``on_centre``, else the segment's end on the positive side of the triangle.
+    """
+
+    axis: np.ndarray
+    index: np.ndarray
+    sign: np.ndarray
+    on_centre: np.ndarray
+    marked: np.ndarray
+
+
+def as_triangle_mesh(surface) -> tuple[np.ndarray, np.ndarray]:
+    """Points and triangles of the resection surface, checked (see distance.triangle_mesh)."""
+    _, points, triangles = triangle_mesh(surface, "the resection surface")
+    return points, triangles
+
+
+def surface_crossings(
+    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False
+) -> SurfaceCrossings:
+    """Scan-convert triangles along the three index axes of a grid.
+
+    For every index axis a and every lattice line parallel to it (integer coordinates in
+    the two other axes, inside the grid), the points where the line pierces a triangle:
+    a 2D inclusive point-in-triangle test of the line's foot in the triangle's projection
+    along a, then barycentric interpolation of the a-coordinate. Triangles parallel to a
+    (zero projected area) are skipped for that axis only. This is the exact set of
+    segment-triangle crossings the barrier needs (docs/algorithms.md, "Volumetry").
+
+    Parameters
+    ----------
+    index_points : (n, 3) float ndarray
+        Mesh vertices in continuous (i, j, k) indices of the grid.
+    triangles : (m, 3) int ndarray
+    size : (3,) int
+        Grid size (n_i, n_j, n_k); lines and marked voxels outside it are dropped.
+    flip : bool
+        The index-to-physical map mirrors (negative determinant): flip the signs so that
+        they refer to the physical normal.
+    """
+    size = np.asarray(size, dtype=np.int64)
+    # (coordinate, vertex, triangle): every per-triangle quantity below is a contiguous
+    # 1D array (reductions over a length-3 axis are several times slower in numpy).
+    corners = np.ascontiguousarray(index_points.T)[:, triangles.T]
+    low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, m) triangle boxes
+    high = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    # Cheap rejection first: a triangle can only cross the lattice lines along axis a if
+    # its box holds an integer coordinate of the grid along both other axes. The slack
+    # bounds the exact test's (1e-9 x an edge's L1 length in the projection, at most twice
+    # the largest box extent), so no triangle the exact test keeps is dropped. Most small
+    # triangles hold no line.
+    bound = 2e-9 * float((high - low).max(initial=0.0)) + 1e-12
+    has_line = [
+        np.floor(np.minimum(high[x] + bound, size[x] - 1)) >= np.ceil(np.maximum(low[x] - bound, 0))
+        for x in range(3)
+    ]
+    results = []
+    for axis, (b, c) in enumerate(_OTHER_AXES):
+        kept = np.flatnonzero(has_line[b] & has_line[c] & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
+        results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1))
+    return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
+
+
+def _lines(low, high, slack, count):
+    """First and last lattice coordinate in [low - slack, high + slack], inside the grid."""
+    return (
+        np.maximum(np.ceil(low - slack), 0).astype(np.int64),
+        np.minimum(np.floor(high + slack), count - 1).astype(np.int64),
+    )
+
+
+def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
+    pa, pb, pc = corners[axis][:, kept], corners[b][:, kept], corners[c][:, kept]  # (3 vertices, kept)
+    min_b, max_b, min_c, max_c = low[b, kept], high[b, kept], low[c, kept], high[c, kept]
+    e1b, e1c = pb[1] - pb[0], pc[1] - pc[0]
+    e2b, e2c = pb[2] - pb[0], pc[2] - pc[0]
+    area = e1b * e2c - e1c * e2b
+    scale = np.maximum(np.abs(e1b) + np.abs(e1c), np.abs(e2b) + np.abs(e2c))
+    slack = 1e-9 * scale + 1e-12
+    low_b, high_b = _lines(min_b, max_b, slack, size[b])
+    low_c, high_c = _lines(min_c, max_c, slack, size[c])
+    useful = (np.abs(area) > 1e-14 * scale**2) & (high_b >= low_b) & (high_c >= low_c)
+    kept = np.flatnonzero(useful)
+    count_c = high_c[kept] - low_c[kept] + 1
+    counts = (high_b[kept] - low_b[kept] + 1) * count_c
+    outputs = []
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(kept):
+        # Chunks of whole triangles holding about _CHUNK candidate lines.
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
+        chunk = kept[start:stop]
+        chunk_counts = counts[start:stop]
+        tri = np.repeat(np.arange(len(chunk)), chunk_counts)
+        offset = np.arange(len(tri)) - np.repeat(np.cumsum(chunk_counts) - chunk_counts, chunk_counts)
+        nc = count_c[start:stop][tri]
+        t_ids = chunk[tri]
+        line_b = low_b[t_ids] + offset // nc
+        line_c = low_c[t_ids] + offset % nc
+        qb = line_b - pb[0, t_ids]
+        qc = line_c - pc[0, t_ids]
+        inv = 1.0 / area[t_ids]
+        l1 = (qb * e2c[t_ids] - qc * e2b[t_ids]) * inv
+        l2 = (e1b[t_ids] * qc - e1c[t_ids] * qb) * inv
+        inside = (
+            (l1 >= -_BARYCENTRIC_SLACK) & (l2 >= -_BARYCENTRIC_SLACK) & (l1 + l2 <= 1.0 + _BARYCENTRIC_SLACK)
+        )
+        t_ids, line_b, line_c, l1, l2 = t_ids[inside], line_b[inside], line_c[inside], l1[inside], l2[inside]
+        a0 = pa[0, t_ids]
+        t = a0 + l1 * (pa[1, t_ids] - a0) + l2 * (pa[2, t_ids] - a0)
+        sign = np.where(area[t_ids] * orientation > 0, 1, -1).astype(np.int8)
+        nearest = np.rint(t)
+        on_centre = np.abs(t - nearest) <= _ON_CENTRE
+        floor = np.floor(t)
+        marked_a = np.where(on_centre, nearest, np.where(sign > 0, floor + 1, floor)).astype(np.int64)
+        valid = (marked_a >= 0) & (marked_a < size[axis])
+        index = np.empty((int(valid.sum()), 3))
+        index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
+        marked = np.empty((len(index), 3), dtype=np.int64)
+        marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
+        outputs.append(
+            (np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked)
+        )
+        start = stop
+    if not outputs:
+        return (
+            np.zeros(0, np.int8),
+            np.zeros((0, 3)),
+            np.zeros(0, np.int8),
+            np.zeros(0, bool),
+            np.zeros((0, 3), np.int64),
+        )
+    return tuple(np.concatenate([o[k] for o in outputs]) for k in range(5))
+
+
+#: Edge (voxels) of the blocks of :func:`occupied_blocks`.
+BLOCK = 4
+
+
+def to_index(image: sitk.Image, points: np.ndarray) -> np.ndarray:
+    """Physical points (LPS, mm) -> continuous (i, j, k) indices of the image's grid.
+
+    As :func:`liverplan.kernels.geometry.physical_to_index`, but one (n, 3) x (3, 3) product with
+    the inverse matrix rather than a solve with n right-hand sides (0.4 ms against 6 ms
+    for 40,000 points).
+    """
+    matrix = index_to_physical_matrix(image)
+    return (np.asarray(points, dtype=np.float64) - matrix[:3, 3]) @ np.linalg.inv(matrix[:3, :3]).T
+
+
+def occupied_blocks(values: np.ndarray, lowest: int, block: int = BLOCK) -> np.ndarray:
+    """(K, J, I) bool: the blocks of ``block``^3 voxels of a (k, j, i) array holding a
+    value >= ``lowest`` (the last block along an axis may be partial)."""
+    reduced = values
+    for axis in range(3):  # the slowest axis first: maxima of whole planes, then of 1/4 of the data
+        reduced = _block_max(reduced, axis, block)
+    return reduced >= lowest
+
+
+def _block_max(values: np.ndarray, axis: int, block: int) -> np.ndarray:
+    count = values.shape[axis]
+    whole = count // block * block
+    head = values[(slice(None),) * axis + (slice(0, whole),)]
+    shape = values.shape[:axis] + (count // block, block) + values.shape[axis + 1 :]
+    grouped = head.reshape(shape)
+    within = (slice(None),) * (axis + 1)
+    maximum = grouped[within + (0,)]
+    for offset in range(1, block):  # elementwise maxima: a .max over a short inner axis is slow
+        maximum = np.maximum(maximum, grouped[within + (offset,)])
+    parts = [maximum]
+    if whole < count:
+        parts.append(values[(slice(None),) * axis + (slice(whole, count),)].max(axis=axis, keepdims=True))
+    return np.concatenate(parts, axis=axis)
+
+
+def triangles_near(index_points: np.ndarray, triangles: np.ndarray, occupied: np.ndarray, block: int = BLOCK):
+    """Rows of ``triangles`` that can touch a segment with an end in an occupied block.
+
+    A crossing lies in its triangle's box and touches segments whose ends are within 1.5
+    voxels of it along the segment's axis (a crossing on a centre touches the segments on
+    both sides of that centre), so only the voxels of the triangle's box grown by 2 can
+    be segment ends. A triangle at most ``block - 2`` voxels across has that grown box
+    within one block of each of its vertices' blocks: it is kept when a vertex lies in or
+    next to an occupied block. Larger triangles are kept. Every segment with an end in an
+    occupied block thus keeps all its crossings, and the scan conversion of the kept
+    triangles is exact there (work grows with the surface near the liver, not the mesh).
+    """
+    from scipy import ndimage
+
+    # Blocks in or next to an occupied one, with a border of one block around the grid.
+    near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+    n_k, n_j, n_i = near.shape
+    coordinates = np.ascontiguousarray(index_points.T)  # (3, n): 1D arrays per axis
+    cell = np.floor(coordinates * (1.0 / block)).astype(np.int64) + 1
+    for axis, count in enumerate((n_i, n_j, n_k)):
+        np.clip(cell[axis], 0, count - 1, out=cell[axis])  # far vertices: a border block
+    vertex_near = near.ravel()[(cell[2] * n_j + cell[1]) * n_i + cell[0]]
+    first, second, third = np.ascontiguousarray(triangles.T)
+    keep = vertex_near[first] | vertex_near[second] | vertex_near[third]
+    for axis in range(3):
+        c0, c1, c2 = coordinates[axis][first], coordinates[axis][second], coordinates[axis][third]
+        keep |= np.maximum(np.maximum(c0, c1), c2) - np.minimum(np.minimum(c0, c1), c2) > block - 2
+    return np.flatnonzero(keep)
+
+
+def mirrors(image: sitk.Image) -> bool:
+    return bool(np.linalg.det(index_to_physical_matrix(image)[:3, :3]) < 0)
+
+
+def barrier_mask(surface: vtk.vtkPolyData, reference: sitk.Image) -> sitk.Image:
+    """The resection surface rasterised as a gap-free barrier on a grid.
+
+    A voxel is barrier when, for some crossing of the surface with a segment joining two
+    face-neighbour voxel centres, it is the segment's end on the positive side of the
+    crossed triangle (or the crossing is its centre). Every such segment then has a
+    barrier end, so no face-connected path of non-barrier voxels crosses the surface.
+
+    Parameters
+    ----------
+    surface : vtkPolyData
+        Triangle mesh in the reference's physical space (LPS, mm).
+    reference : SimpleITK.Image
+        Any 3D grid (origin, spacing, direction honoured).
+
+    Returns
+    -------
+    SimpleITK.Image of UInt8 (1 on barrier voxels) on the reference grid.
+    """
+    points, triangles = as_triangle_mesh(surface)
+    size = np.array(reference.GetSize(), dtype=np.int64)
+    crossings = surface_crossings(
+        physical_to_index(reference, points), triangles, size, flip=mirrors(reference)
+    )
+    array = np.zeros(size[::-1], dtype=np.uint8)
+    array[crossings.marked[:, 2], crossings.marked[:, 1], crossings.marked[:, 0]] = 1
+    mask = sitk.GetImageFromArray(array)
+    mask.CopyInformation(reference)
+    return mask
+
+
+class VoxelGrid:
+    """Flat-index arithmetic on the cropped working grid (numpy order k, j, i)."""
+
+    def __init__(self, size_ijk) -> None:
+        self.size = np.asarray(size_ijk, dtype=np.int64)
+        self.strides = np.array([1, self.size[0], self.size[0] * self.size[1]], dtype=np.int64)
+
+    def flat(self, ijk: np.ndarray) -> np.ndarray:
+        return ijk @ self.strides
+
+    def coords(self, flat: np.ndarray) -> np.ndarray:
+        k, rest = np.divmod(flat, self.strides[2])
+        j, i = np.divmod(rest, self.strides[1])
+        return np.stack([i, j, k], axis=-1)
+
+
+def segment_keys(lower_flat: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    return lower_flat * 3 + axis
+
+
+def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
+    """Keys (lower voxel * 3 + axis) of the segments touched by the surface, and for each
+    touched segment the sum of its crossings' signs (0: it grazes, entering and leaving)."""
+    axis = crossings.axis.astype(np.int64)
+    coordinate = np.floor(crossings.index[np.arange(len(axis)), axis]).astype(np.int64)
+    centre = crossings.on_centre
+    # A crossing on a centre touches the segments on both sides of that centre.
+    lower_a = np.concatenate(
+        [
+            coordinate[~centre],
+            crossings.marked[centre, axis[centre]] - 1,
+            crossings.marked[centre, axis[centre]],
+        ]
+    )
+    axes = np.concatenate([axis[~centre], axis[centre], axis[centre]])
+    rows = np.concatenate([np.flatnonzero(~centre), np.flatnonzero(centre), np.flatnonzero(centre)])
+    lower = crossings.marked[rows].copy()
+    lower[np.arange(len(rows)), axes] = lower_a
+    inside = (lower_a >= 0) & (lower_a <= grid.size[axes] - 2)
+    keys = segment_keys(grid.flat(lower[inside]), axes[inside])
+    signs = np.where(centre[rows[inside]], 0, crossings.sign[rows[inside]]).astype(np.int64)
+    unique, inverse = np.unique(keys, return_inverse=True)
+    return unique, np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
+
+
+def is_touched(keys: np.ndarray, hit_keys: np.ndarray) -> np.ndarray:
+    position = np.minimum(np.searchsorted(hit_keys, keys), max(len(hit_keys) - 1, 0))
+    return hit_keys[position] == keys if len(hit_keys) else np.zeros(len(keys), bool)
+
+
+def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int):
+    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key)."""
+    coordinate = grid.coords(flat)[:, axis] + step
+    valid = (coordinate >= 0) & (coordinate < grid.size[axis])
+    neighbour = flat + step * grid.strides[axis]
+    lower = np.minimum(flat, neighbour)
+    return neighbour, valid, segment_keys(lower, axis)
+
+
+def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys) -> tuple[np.ndarray, int]:
+    """Side of each barrier voxel: True for resected.
+
+    A barrier voxel lies on the side of the neighbours it reaches by a face step that the
+    surface does not cross (its centre and theirs are on the same side). A voxel whose
+    centre is on the surface (``on_surface``) has no side: it is resected when it touches
+    the resected side (ties never enlarge the remnant). Voxels whose every plain neighbour
+    is barrier take the side of their barrier neighbours, layer by layer; voxels with none
+    at all take the side opposite to the neighbours across the surface.
+    Returns the flags and the number of voxels whose plain neighbours disagree.
+    """
+    n = len(barrier_flat)
+    votes_resected = np.zeros(n, np.int64)
+    votes_remnant = np.zeros(n, np.int64)
+    across_resected = np.zeros(n, bool)
+    across_remnant = np.zeros(n, bool)
+    links_from, links_to = [], []
+    for axis in range(3):
+        for step in (-1, 1):
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour = np.where(valid, neighbour, 0)
+            in_liver = valid & liver[neighbour]
+            crossed = is_touched(key, hit_keys)
+            plain = in_liver & ~barrier[neighbour]
+            votes_resected += plain & ~crossed & grown[neighbour]
+            votes_remnant += plain & ~crossed & ~grown[neighbour]
+            across_resected |= plain & crossed & grown[neighbour]
+            across_remnant |= plain & crossed & ~grown[neighbour]
+            link = np.flatnonzero(in_liver & barrier[neighbour] & ~crossed)
+            links_from.append(link)
+            links_to.append(np.searchsorted(barrier_flat, neighbour[link]))
+    resected = votes_resected > votes_remnant
+    decided = (votes_resected + votes_remnant) > 0
+    conflicts = int(np.sum((votes_resected > 0) & (votes_remnant > 0) & ~on_surface))
+    resected[on_surface] = across_resected[on_surface] | (votes_resected[on_surface] > 0)
+    decided |= on_surface & (across_resected | across_remnant | decided)
+    source, target = np.concatenate(links_from), np.concatenate(links_to)
+    for _ in range(64):
+        open_links = ~decided[source] & decided[target]
+        if not open_links.any():
+            break
+        total = np.bincount(source[open_links], minlength=n)
+        yes = np.bincount(source[open_links], weights=resected[target[open_links]], minlength=n)
+        newly = total > 0
+        resected[newly] = 2 * yes[newly] > total[newly]
+        decided |= newly
+    rest = ~decided
+    resected[rest] = across_remnant[rest] & ~across_resected[rest]
+    return resected, conflicts
+
+
+#: Longest run of barrier voxels along a lattice line that the leak check walks through.
+_MAX_BARRIER_RUN = 64
+
+
+def _off_barrier(start, coordinate, grid, axis, step, barrier):
+    """From ``start``, step along ``axis`` while on barrier voxels (any number of steps up
+    to :data:`_MAX_BARRIER_RUN`). Returns the first non-barrier voxel and a validity mask
+    (False when the grid ends first or the run is longer)."""
+    current, coordinate = start.copy(), coordinate.copy()
+    valid = np.ones(len(start), bool)
+    moving = barrier[current]
+    for _ in range(_MAX_BARRIER_RUN):
+        if not moving.any():
+            break
+        coordinate = np.where(moving, coordinate + step, coordinate)
+        outside = (coordinate < 0) | (coordinate >= grid.size[axis])
+        valid &= ~(moving & outside)
+        moving &= ~outside
+        current = np.where(moving, current + step * grid.strides[axis], current)
+        moving &= barrier[current]
+    return current, valid & ~moving
+
+
+def _walk_off_barrier(start, coordinate, grid, axis, step, barrier, hit_keys):
+    """From ``start``, step along ``axis`` (at most twice) while on barrier voxels, never
+    through a segment the surface touches. Returns the voxel reached and a validity mask.
+
+    The labelling of several resections (:func:`liverplan.stages.volumetry.multi_resection_volumes`)
+    joins the components on both sides of each surface crossing with it."""
+    current, valid = start.copy(), np.ones(len(start), bool)
+    for _ in range(2):
+        on_barrier = valid & barrier[current]
+        following = current + step * grid.strides[axis]
+        coordinate_next = coordinate + step
+        inside = (coordinate_next >= 0) & (coordinate_next < grid.size[axis])
+        key = segment_keys(np.minimum(current, following), axis)
+        free = inside & ~is_touched(np.where(inside, key, 0), hit_keys)
+        move = on_barrier & free
+        valid &= ~on_barrier | free
+        current = np.where(move, following, current)
+        coordinate = np.where(move, coordinate_next, coordinate)
+    return current, valid & ~barrier[current]
+
+
+def leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown) -> np.ndarray:
+    """Rows of ``crossings`` where the grown region holds voxels on both sides of the surface.
+
+    Along every lattice line, each run of barrier voxels lies between two non-barrier
+    voxels ``lo`` and ``hi`` (found by walking through the whole run). The crossings inside
+    the run are summed with their signs: a non-zero sum means the straight path
+    ``lo -> hi`` through the parenchyma crosses the surface (a fold of the surface, or a
+    nearly tangent line, enters and leaves: sum 0). When such ``lo`` and ``hi`` are both
+    liver voxels and both grown, the growth reached both sides: every crossing of that run
+    is returned. ``hit_keys`` and ``hit_sums`` are accepted for compatibility.
+
+    The check finds every growth across a surface part met an odd number of times along
+    a lattice line, whatever the barrier's thickness (up to :data:`_MAX_BARRIER_RUN`
+    voxels); a growth round a surface that is everywhere doubled by a reversed sheet
+    crosses nothing, mod 2, and is not a leak of that surface.
+    """
+    leaks = []
+    for axis in range(3):
+        rows = np.flatnonzero(crossings.axis == axis)
+        if len(rows) == 0:
+            continue
+        t = crossings.index[rows, axis]
+        on_centre = crossings.on_centre[rows]
+        low = np.where(on_centre, np.rint(t), np.floor(t)).astype(np.int64)
+        high = np.where(on_centre, low, low + 1)
+        inside = (low >= 0) & (high <= grid.size[axis] - 1)
+        rows, low, high = rows[inside], low[inside], high[inside]
+        base = crossings.marked[rows].copy()
+        base[:, axis] = low
+        low_flat = grid.flat(base)
+        high_flat = low_flat + (high - low) * grid.strides[axis]
+        below, ok_below = _off_barrier(low_flat, low, grid, axis, -1, barrier)
+        above, ok_above = _off_barrier(high_flat, high, grid, axis, 1, barrier)
+        ok = ok_below & ok_above
+        rows, below, above = rows[ok], below[ok], above[ok]
+        if len(rows) == 0:
+            continue
+        # One run per (line, lo): every crossing in it shares lo and hi.
+        run, inverse = np.unique(below, return_inverse=True)
+        net = np.bincount(inverse, weights=crossings.sign[rows].astype(np.float64), minlength=len(run))
+        first = np.zeros(len(run), np.int64)
+        first[inverse] = np.arange(len(rows))
+        top = above[first]
+        both = (net != 0) & liver[run] & liver[top] & grown[run] & grown[top]
+        leaks.append(rows[both[inverse]])
+    return np.concatenate(leaks) if leaks else np.zeros(0, np.int64)
+
+
+def extend_edges(
+    points: np.ndarray, triangles: np.ndarray, distance_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh with a skirt continuing it beyond its boundary by ``distance_mm``.
+
+    Each boundary edge a -> b (used by one triangle, oriented as in it) is pushed along
+    ``t x n``: t its direction, n the area-weighted normal of the triangles within three
+    median edge lengths (so the thin, folded cells at the corners of a patch spanning a
+    smooth contour do not decide). For a consistently wound mesh that is the outward
+    direction in the surface's tangent plane. A boundary vertex moves along the mitre of
+    its two edges (at most twice the distance), so the skirt closes at sharp corners; its
+    triangles are wound like their neighbours. A first-order (tangent) continuation: it
+    lets a surface whose edge lies on the liver surface, up to fitting error, cut through
+    the voxelised liver.
+    """
+    if distance_mm <= 0:
+        return points, triangles
+    from scipy.spatial import cKDTree
+
+    directed = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    ordered = np.sort(directed, axis=1)
+    base = int(triangles.max()) + 1
+    _, inverse, counts = np.unique(
+        ordered[:, 0] * base + ordered[:, 1], return_inverse=True, return_counts=True
+    )
+    edges = directed[counts[inverse] == 1]
+    if len(edges) == 0:
+        return points, triangles
+    corners = points[triangles]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])  # 2 x area x normal
+    lengths = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)
+    radius = 3.0 * float(np.median(lengths))
+    start, end = points[edges[:, 0]], points[edges[:, 1]]
+    found = cKDTree(corners.mean(axis=1)).query_ball_point(0.5 * (start + end), radius)
+    counts_found = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    owner = np.repeat(np.arange(len(edges)), counts_found)
+    normal = np.zeros((len(edges), 3))
+    if counts_found.sum():
+        np.add.at(normal, owner, cross[np.concatenate([f for f in found if f]).astype(np.int64)])
+    outward = np.cross(end - start, normal)
+    size = np.linalg.norm(outward, axis=1, keepdims=True)
+    outward = np.divide(outward, size, out=np.zeros_like(outward), where=size > 1e-300)
+    vertices, slot = np.unique(edges.ravel(), return_inverse=True)
+    per_slot = np.repeat(outward, 2, axis=0)
+    mitre = np.zeros((len(vertices), 3))
+    np.add.at(mitre, slot, per_slot)
+    norm = np.linalg.norm(mitre, axis=1, keepdims=True)
+    mitre = np.divide(mitre, norm, out=np.zeros_like(mitre), where=norm > 1e-12)
+    # Stretch along the mitre so that each edge moves by the full distance (capped at 2x).
+    cosine = np.ones(len(vertices))
+    np.minimum.at(cosine, slot, np.einsum("ij,ij->i", mitre[slot], per_slot))
+    stretch = np.where(norm[:, 0] > 1e-12, 1.0 / np.clip(cosine, 0.5, 1.0), 0.0)
+    moved = points[vertices] + distance_mm * stretch[:, None] * mitre
+    new_index = len(points) + slot.reshape(-1, 2)
+    a, b = edges[:, 0], edges[:, 1]
+    a2, b2 = new_index[:, 0], new_index[:, 1]
+    skirt = np.concatenate([np.stack([b, a, a2], 1), np.stack([b, a2, b2], 1)])
+    return np.concatenate([points, moved]), np.concatenate([triangles, skirt])

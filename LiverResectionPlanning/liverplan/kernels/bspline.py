@@ -1,0 +1,328 @@
+"""Numerical kernels of tensor-product splines: bases, knots and least squares.
+
+Shared by :mod:`liverplan.stages.filling` (interpolating boundary curves) and
+:mod:`liverplan.stages.surface` (tensor-product least squares), with the checks of
+their inputs (integer pairs, parameter arrays, grids). Every function works on whole
+parameter arrays at once: a basis matrix has one row per parameter and one column per
+basis function, so a curve is ``B @ control_points`` and a tensor-product surface is
+``Bu @ C @ Bv.T`` per coordinate.
+
+References: L. Piegl and W. Tiller, *The NURBS Book*, 2nd ed., Springer 1997 (cited as
+"NURBS Book"), sections 9.2.1 (chord-length parameters, de Boor's knot averaging) and
+9.4.1 (knots for least-squares approximation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import BSpline
+from scipy.special import comb
+
+from ..errors import InputError
+
+__all__ = [
+    "chord_length_params",
+    "averaging_knots",
+    "approximation_knots",
+    "bezier_knots",
+    "bernstein_matrix",
+    "basis_matrix",
+    "validate_knots",
+    "full_rank_lstsq",
+    "separable_lstsq",
+    "int_pair",
+    "evaluation_params",
+    "grid_and_params",
+]
+
+
+def chord_length_params(points, *, closed: bool = False) -> np.ndarray:
+    """Normalised cumulative chord length of a polyline (NURBS Book eq. 9.5).
+
+    Parameters
+    ----------
+    points : (n, d) ndarray of float
+        Ordered points (millimetres).
+    closed : bool
+        Include the closing segment from the last point back to the first; the result
+        then has ``n + 1`` entries (the last, 1.0, belongs to the repeated first point).
+
+    Returns
+    -------
+    (n,) or (n + 1,) float64 ndarray, increasing from 0.0 to 1.0.
+
+    Raises
+    ------
+    InputError
+        If two consecutive points coincide (a zero-length chord gives a singular
+        interpolation system).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if closed:
+        points = np.concatenate([points, points[:1]])
+    chords = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    total = chords.sum()
+    if not total > 0 or np.any(chords <= 1e-12 * total):
+        raise InputError(
+            "the curve has repeated consecutive points (zero-length segments): remove duplicates first"
+        )
+    params = np.concatenate([[0.0], np.cumsum(chords)]) / total
+    params[-1] = 1.0
+    return params
+
+
+def averaging_knots(params, degree: int) -> np.ndarray:
+    """Clamped knot vector for interpolation by de Boor's averaging (NURBS Book eq. 9.8).
+
+    ``u_{j+p} = (1/p) sum_{i=j}^{j+p-1} t_i`` for ``j = 1 .. n-p``, with ``p + 1`` knots at
+    each end. The resulting collocation matrix is non-singular and banded
+    (Schoenberg-Whitney condition holds by construction).
+
+    Parameters
+    ----------
+    params : (n + 1,) float ndarray
+        Increasing data parameters in [0, 1] (first 0, last 1).
+    degree : int
+        Spline degree p (1 <= p <= n).
+
+    Returns
+    -------
+    (n + p + 2,) float64 ndarray
+    """
+    params = np.asarray(params, dtype=np.float64)
+    # Windows of p consecutive parameters starting at t_1 .. t_{n-p}.
+    interior = _window_means(params, degree)[1 : len(params) - degree]
+    return np.concatenate([np.zeros(degree + 1), interior, np.ones(degree + 1)])
+
+
+def _window_means(values: np.ndarray, width: int) -> np.ndarray:
+    """Means of every run of ``width`` consecutive values (length len(values) - width + 1)."""
+    cumulative = np.concatenate([[0.0], np.cumsum(values)])
+    return (cumulative[width:] - cumulative[:-width]) / width
+
+
+def approximation_knots(params, n_control: int, degree: int) -> np.ndarray:
+    """Clamped knot vector for least-squares approximation (NURBS Book eq. 9.68-9.69).
+
+    With ``m + 1`` data parameters and ``n + 1 = n_control`` control points,
+    ``d = (m + 1) / (n - p + 1)`` and, for ``j = 1 .. n - p``, ``i = int(j d)``,
+    ``alpha = j d - i``, ``u_{p+j} = (1 - alpha) t_{i-1} + alpha t_i``. Every knot span then
+    holds at least one parameter, so the least-squares system has full rank.
+
+    Parameters
+    ----------
+    params : (m + 1,) float ndarray
+        Increasing data parameters in [0, 1].
+    n_control : int
+        Number of control points (``degree + 1 <= n_control <= m + 1``).
+    degree : int
+
+    Returns
+    -------
+    (n_control + degree + 1,) float64 ndarray
+    """
+    params = np.asarray(params, dtype=np.float64)
+    n = n_control - 1
+    ratio = len(params) / (n - degree + 1)
+    j = np.arange(1, n - degree + 1)
+    i = np.floor(j * ratio).astype(np.int64)
+    alpha = j * ratio - i
+    interior = (1.0 - alpha) * params[i - 1] + alpha * params[np.minimum(i, len(params) - 1)]
+    return np.concatenate([np.zeros(degree + 1), interior, np.ones(degree + 1)])
+
+
+def bezier_knots(degree: int) -> np.ndarray:
+    """The knot vector of a Bezier segment of the given degree: p + 1 zeros, p + 1 ones."""
+    return np.concatenate([np.zeros(degree + 1), np.ones(degree + 1)])
+
+
+def bernstein_matrix(params, degree: int, *, derivative: int = 0) -> np.ndarray:
+    """Bernstein basis ``B_i^p(t) = C(p, i) t^i (1 - t)^(p - i)`` (or a derivative) at every t.
+
+    Derivatives use ``d/dt B_i^p = p (B_{i-1}^{p-1} - B_i^{p-1})`` (NURBS Book eq. 1.9).
+
+    Parameters
+    ----------
+    params : (n,) float ndarray in [0, 1]
+    degree : int
+        p >= 0.
+    derivative : int
+        Order of the derivative (0, 1 or 2).
+
+    Returns
+    -------
+    (n, p + 1) float64 ndarray
+    """
+    params = np.asarray(params, dtype=np.float64).reshape(-1)
+    if derivative == 0:
+        index = np.arange(degree + 1)
+        # Integer powers keep 0**0 == 1 at the ends, so B(0) and B(1) are exact unit rows.
+        return comb(degree, index) * params[:, None] ** index * (1.0 - params[:, None]) ** (degree - index)
+    if degree < derivative:
+        return np.zeros((len(params), degree + 1))
+    lower = bernstein_matrix(params, degree - 1, derivative=derivative - 1)
+    padded = np.pad(lower, ((0, 0), (1, 1)))
+    return degree * (padded[:, :-1] - padded[:, 1:])
+
+
+def basis_matrix(params, knots, degree: int, *, derivative: int = 0) -> np.ndarray:
+    """B-spline basis functions ``N_{i,p}(t)`` (or a derivative) at every parameter.
+
+    Evaluated through scipy's de Boor recursion with identity coefficients, so each
+    column is one basis function. At ``t = 1`` the last non-empty span is used (the value
+    is the limit from the left, as for a clamped curve's end point).
+
+    Parameters
+    ----------
+    params : (n,) float ndarray in [knots[0], knots[-1]]
+    knots : (n_control + p + 1,) float ndarray, clamped
+    degree : int
+    derivative : int
+
+    Returns
+    -------
+    (n, n_control) float64 ndarray
+    """
+    knots = np.asarray(knots, dtype=np.float64)
+    n_control = len(knots) - degree - 1
+    spline = BSpline(knots, np.eye(n_control), degree, extrapolate=True)
+    return spline(np.asarray(params, dtype=np.float64).reshape(-1), nu=derivative)
+
+
+def validate_knots(knots, degree: int, n_control: int, name: str = "knots") -> np.ndarray:
+    """Check a clamped knot vector on [0, 1] and return it as a read-only float64 array."""
+    try:
+        knots = np.array(knots, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a sequence of numbers ({exc})") from None
+    expected = n_control + degree + 1
+    if len(knots) != expected:
+        raise InputError(
+            f"{name}: {n_control} control points of degree {degree} need {expected} knots, got {len(knots)}"
+        )
+    if not np.all(np.isfinite(knots)) or np.any(np.diff(knots) < 0):
+        raise InputError(f"{name}: knots must be finite and non-decreasing")
+    if np.any(knots[: degree + 1] != 0.0) or np.any(knots[-degree - 1 :] != 1.0):
+        raise InputError(f"{name}: the knot vector must be clamped on [0, 1] ({degree + 1} zeros and ones)")
+    interior = knots[degree + 1 : -degree - 1]
+    if len(interior) and np.max(np.unique(interior, return_counts=True)[1]) > degree:
+        raise InputError(
+            f"{name}: an interior knot repeats more than {degree} times (the surface would tear)"
+        )
+    knots.setflags(write=False)
+    return knots
+
+
+def full_rank_lstsq(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Least-squares solution of ``matrix @ x = rhs`` (SVD, never the normal equations).
+
+    Raises
+    ------
+    InputError
+        If ``matrix`` does not have full column rank: some control point is not determined
+        by the data (parameters repeated, or more control points than distinct parameters).
+    """
+    solution, _, rank, _ = np.linalg.lstsq(matrix, rhs, rcond=None)
+    if rank < matrix.shape[1]:
+        raise InputError(
+            "the grid parameters do not determine every control point (rank-deficient least squares): "
+            "use distinct parameters or fewer control points"
+        )
+    return solution
+
+
+def separable_lstsq(points: np.ndarray, bu: np.ndarray, bv: np.ndarray) -> np.ndarray:
+    """Tensor-product least squares ``C = pinv(Bu) G pinv(Bv)^T`` per coordinate.
+
+    Parameters
+    ----------
+    points : (n1, n2, 3) float ndarray
+        Data ``G``.
+    bu, bv : (n1, n_u) and (n2, n_v) float ndarrays
+        Basis matrices of the rows and columns.
+
+    Returns
+    -------
+    (n_u, n_v, 3) float64 ndarray
+        The minimiser of ``sum_kl |G_kl - sum_ij bu_ki C_ij bv_lj|^2``, computed as two
+        least-squares solves (rows, then columns).
+    """
+    n1, n2 = points.shape[:2]
+    n_u, n_v = bu.shape[1], bv.shape[1]
+    along_v = full_rank_lstsq(bu, points.reshape(n1, n2 * 3)).reshape(n_u, n2, 3)
+    rhs = along_v.transpose(1, 0, 2).reshape(n2, n_u * 3)
+    return full_rank_lstsq(bv, rhs).reshape(n_v, n_u, 3).transpose(1, 0, 2)
+
+
+def int_pair(value, name: str, *, minimum: int) -> tuple[int, int]:
+    """Validate a pair of integers such as a grid shape, a resolution or a degree."""
+    try:
+        first, second = value
+        pair = (int(first), int(second))
+        exact = float(first) == pair[0] and float(second) == pair[1]
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be two integers, got {value!r}") from None
+    if not exact or min(pair) < minimum:
+        raise InputError(f"{name} must be two integers of at least {minimum}, got {value!r}")
+    return pair
+
+
+def evaluation_params(u, v, *, grid: bool) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
+    """Surface parameters as flat arrays in [0, 1], and the shape of the evaluation.
+
+    Pointwise (``grid=False``): u and v broadcast together and the shape is theirs.
+    ``grid=True``: 1-D u and v, shape ``(len(u), len(v))``. Values up to 1e-12 outside
+    [0, 1] (rounding) are clipped; others are an error.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    if grid:
+        if u.ndim > 1 or v.ndim > 1:
+            raise InputError("grid evaluation takes 1-D arrays of u and v")
+        u, v = u.reshape(-1), v.reshape(-1)
+        shape = (len(u), len(v))
+    else:
+        try:
+            u, v = np.broadcast_arrays(u, v)
+        except ValueError:
+            raise InputError(f"u and v of shapes {u.shape} and {v.shape} do not broadcast together") from None
+        shape = u.shape
+        u, v = u.reshape(-1), v.reshape(-1)
+    for label, t in (("u", u), ("v", v)):
+        if t.size and (not np.all(np.isfinite(t)) or t.min() < -1e-12 or t.max() > 1.0 + 1e-12):
+            raise InputError(f"surface parameter {label} must be finite and in [0, 1]")
+    return np.clip(u, 0.0, 1.0), np.clip(v, 0.0, 1.0), shape
+
+
+def grid_and_params(grid, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Grid points (n1, n2, 3) and their parameters u (n1,), v (n2,) for a fit.
+
+    ``grid`` is an array or an object with ``points``, ``u`` and ``v`` (a
+    :class:`liverplan.stages.filling.FilledGrid`); explicit ``params`` win, then the grid's own,
+    then uniform parameters.
+    """
+    if params is None and all(hasattr(grid, name) for name in ("points", "u", "v")):
+        params = (grid.u, grid.v)
+    try:
+        points = np.array(getattr(grid, "points", grid), dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"grid: expected an (n1, n2, 3) array of numbers ({exc})") from None
+    if points.ndim != 3 or points.shape[2] != 3:
+        raise InputError(f"grid: expected an (n1, n2, 3) array of points, got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise InputError("grid: contains NaN or infinite coordinates")
+    n1, n2 = points.shape[:2]
+    if params is None:
+        return points, np.linspace(0.0, 1.0, n1), np.linspace(0.0, 1.0, n2)
+    try:
+        u, v = (np.asarray(t, dtype=np.float64).reshape(-1) for t in params)
+    except (TypeError, ValueError):
+        raise InputError("params must be a pair (u, v) of parameter arrays") from None
+    if len(u) != n1 or len(v) != n2:
+        raise InputError(
+            f"params: need {n1} u and {n2} v values for a {n1} x {n2} grid, got {len(u)} and {len(v)}"
+        )
+    for label, t in (("u", u), ("v", v)):
+        if not np.all(np.isfinite(t)) or t.min() < 0.0 or t.max() > 1.0:
+            raise InputError(f"params: {label} values must be finite numbers in [0, 1]")
+    return points, u, v

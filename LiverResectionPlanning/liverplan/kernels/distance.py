@@ -1,0 +1,377 @@
+"""Exact distances between points and closed triangle surfaces, and mesh helpers.
+
+Signed distances are VTK's (vtkImplicitPolyDataDistance: a cell locator's exact closest
+point on the triangles, signed by the angle-weighted pseudonormal, Baerentzen and Aanaes
+2005), negative inside. :class:`ClosedSurface` adds the cheap bounds that let callers
+evaluate only the points that matter (docs/algorithms.md, "Safety margins"): the nearest
+vertex distance ``d_v`` (a KD-tree) and ``h``, the largest distance from a point of a
+triangle to its nearest corner, give ``d_v - h <= d <= d_v``.
+"""
+
+from __future__ import annotations
+
+import atexit
+from collections import OrderedDict
+
+import numpy as np
+import vtk
+from scipy.spatial import cKDTree
+from vtk.util import numpy_support
+
+from ..errors import InputError
+from .geometry import as_points, clean_triangulate, points_of, triangles_of
+
+__all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
+
+#: Closed surfaces kept by :func:`closed_surface` (the liver, tumours and vessels of a
+#: case or two: what does not change while a surgeon edits a plan).
+CLOSED_SURFACE_CACHE_SIZE = 16
+_closed_surfaces: OrderedDict = OrderedDict()
+# Cached VTK objects go before the interpreter tears VTK down (their order there is undefined).
+atexit.register(_closed_surfaces.clear)
+
+
+def triangle_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+    if not isinstance(polydata, vtk.vtkPolyData):
+        raise InputError(f"{what} must be a vtkPolyData triangle mesh, got {type(polydata).__name__}")
+    try:
+        triangles = triangles_of(polydata)
+    except InputError:
+        polydata = clean_triangulate(polydata)
+        triangles = triangles_of(polydata)
+    points = points_of(polydata)
+    if len(triangles) == 0:
+        raise InputError(f"{what} has no triangles")
+    if not np.all(np.isfinite(points)):
+        raise InputError(f"{what} has NaN or infinite coordinates")
+    return polydata, points, triangles
+
+
+def _closed_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray, np.ndarray]:
+    """A closed triangle mesh: the mesh, its points, triangles and unique edges."""
+    polydata, points, triangles = triangle_mesh(polydata, what)
+    keys, counts, base = _edge_keys(triangles)
+    if np.any(counts != 2):
+        raise InputError(
+            f"{what} is not a closed surface (it has holes or non-manifold edges): close or remesh it"
+        )
+    return polydata, points, triangles, np.stack(np.divmod(keys, base), axis=1)
+
+
+def mesh_list(meshes, what: str) -> list:
+    if isinstance(meshes, vtk.vtkPolyData):
+        return [meshes]
+    try:
+        return list(meshes)
+    except TypeError:
+        raise InputError(
+            f"{what} must be a vtkPolyData or a list of them, got {type(meshes).__name__}"
+        ) from None
+
+
+def _implicit_distance(polydata: vtk.vtkPolyData) -> vtk.vtkImplicitPolyDataDistance:
+    distance = vtk.vtkImplicitPolyDataDistance()
+    distance.SetInput(polydata)
+    return distance
+
+
+def exact_signed(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) -> np.ndarray:
+    """Exact signed distances of points (negative inside), one C++ loop."""
+    if len(points) == 0:
+        return np.zeros(0)
+    values = vtk.vtkDoubleArray()
+    distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(points), deep=True), values)
+    return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
+
+
+def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
+    """Largest distance from a point of a triangle to its nearest corner.
+
+    At most the circumradius (the circumcentre is the farthest point from the corners
+    when inside) and at most the longest edge (the triangle's diameter).
+    """
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    ab, bc, ca = (np.linalg.norm(u, axis=1) for u in (b - a, c - b, a - c))
+    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
+    return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
+
+
+class ClosedSurface:
+    """A closed mesh with the structures the bounds need."""
+
+    def __init__(self, polydata, what: str) -> None:
+        self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
+        self.tree = cKDTree(self.points)
+        self.corner_bound = _corner_bound(self.points, self.triangles)
+        self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
+        self.distance = _implicit_distance(self.polydata)
+        corners = self.points[self.triangles]
+        self.triangle_centroids = corners.mean(axis=1)
+        self.triangle_radius = float(np.linalg.norm(corners - self.triangle_centroids[:, None], axis=2).max())
+        edge_vectors = self.points[self.edges[:, 1]] - self.points[self.edges[:, 0]]
+        self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
+
+    def box_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
+        outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
+        return np.sqrt(np.einsum("ij,ij->i", outside, outside))
+
+    def bounds(self, points: np.ndarray, *, beyond: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of the unsigned distance of points to the surface.
+
+        With ``beyond``, points provably farther than it get both bounds equal to it (the
+        KD-tree search then stops early: far queries are the slow ones).
+        """
+        # Threads pay off only for large queries.
+        workers = -1 if len(points) > 20000 else 1
+        if np.isfinite(beyond):
+            upper, _ = self.tree.query(points, workers=workers, distance_upper_bound=beyond + self.corner_bound)
+            far = ~np.isfinite(upper)
+            lower = upper - self.corner_bound
+            lower[far] = upper[far] = beyond
+            return lower, upper
+        upper, _ = self.tree.query(points, workers=workers)
+        return upper - self.corner_bound, upper
+
+    def in_box(self, points: np.ndarray) -> np.ndarray:
+        return np.all((points >= self.low) & (points <= self.high), axis=1)
+
+    def closest_point(self, point: np.ndarray) -> np.ndarray:
+        closest = [0.0, 0.0, 0.0]
+        self.distance.EvaluateFunctionAndGetClosestPoint(point, closest)
+        return np.array(closest)
+
+
+def closed_surface(polydata, what: str) -> ClosedSurface:
+    """The :class:`ClosedSurface` of a mesh, built once and reused while the mesh is unchanged.
+
+    Keyed by the mesh object and its modification time (``GetMTime``, which covers its
+    points and cells), so an edited mesh (``Modified()`` called, as VTK filters and
+    ``SetPoints`` do) gets new structures. Its KD-tree and its VTK cell locator (built on
+    the first exact distance) are what a re-evaluation after an edit would otherwise
+    rebuild each time; the cache keeps the last ``CLOSED_SURFACE_CACHE_SIZE`` meshes.
+    """
+    if not isinstance(polydata, vtk.vtkPolyData):
+        return ClosedSurface(polydata, what)  # raises the usual InputError
+    key = (id(polydata), polydata.GetMTime())
+    entry = _closed_surfaces.get(key)
+    if entry is not None and entry[0] is polydata:
+        _closed_surfaces.move_to_end(key)
+        return entry[1]
+    solid = ClosedSurface(polydata, what)
+    # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
+    _closed_surfaces[key] = (polydata, solid)
+    while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
+        _closed_surfaces.popitem(last=False)
+    return solid
+
+
+def signed_distances(points, closed_mesh: vtk.vtkPolyData, *, band_mm: float | None = None) -> np.ndarray:
+    """Exact signed distances of points to a closed triangle mesh (negative inside).
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+        LPS mm.
+    closed_mesh : vtkPolyData
+        Closed, consistently oriented triangle surface.
+    band_mm : float, optional
+        Only distances below this (in absolute value) are needed exactly: points provably
+        outside at more than ``band_mm`` get a value that is a lower bound above it.
+
+    Returns
+    -------
+    (n,) float ndarray, mm.
+    """
+
+    points = as_points(points, min_count=0)
+    solid = closed_surface(closed_mesh, "the mesh")
+    return signed_near(solid, points, band_mm)
+
+
+def signed_near(
+    solid: ClosedSurface,
+    points: np.ndarray,
+    band_mm: float | None,
+    triangles: np.ndarray | None = None,
+    *,
+    per_vertex_band: bool = False,
+) -> np.ndarray:
+    """Signed distances, exact within ``band_mm`` of the surface; elsewhere a value of the
+    right sign whose magnitude is a lower bound above ``band_mm``.
+
+    With ``triangles`` (the points are the vertices of a mesh whose longest edge is at
+    most ``band_mm``), the sign of a far vertex comes from its mesh neighbours: an edge
+    that crosses the surface has both ends within its length of the crossing, so an edge
+    with a far end does not cross, and each connected set of far vertices has one sign,
+    that of any near vertex next to it. Only the near vertices are evaluated exactly.
+
+    With ``per_vertex_band`` (and ``triangles``), a vertex is near when it is within the
+    longest edge of its own triangles, not of the whole mesh: the argument above holds
+    edge by edge, so the values are exact at both ends of every edge that crosses the
+    surface (what a clip along the surface interpolates), the signs everywhere. A mesh
+    with a few long edges (a skirt of 25 mm triangles around 1 mm ones) then needs exact
+    distances only within about a small edge of the surface.
+    """
+    if band_mm is None:
+        return exact_signed(solid.distance, points)
+    if triangles is None or len(triangles) == 0:
+        lower, _ = solid.bounds(points)
+    else:
+        # Just above the band: a lower bound for every far point, and a short search.
+        lower, _ = solid.bounds(points, beyond=band_mm * (1 + 1e-9) + 1e-9)
+    values = lower.copy()
+    if triangles is None or len(triangles) == 0:
+        near = lower <= band_mm
+        needed = solid.in_box(points) | near
+        values[needed] = exact_signed(solid.distance, points[needed])
+        return values
+    near = lower <= (_vertex_bands(points, triangles) if per_vertex_band else band_mm)
+    values[near] = exact_signed(solid.distance, points[near])
+    far = ~near & solid.in_box(points)
+    if not far.any():
+        return values
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    far_edges = edges[far[edges[:, 0]] & far[edges[:, 1]]]
+    n = len(points)
+    graph = coo_matrix((np.ones(len(far_edges)), (far_edges[:, 0], far_edges[:, 1])), shape=(n, n))
+    _, component = connected_components(graph, directed=False)
+    # The sign of each far component: from a near neighbour, else one exact evaluation.
+    sign = np.zeros(n)  # by component label
+    mixed = edges[far[edges[:, 0]] != far[edges[:, 1]]]
+    far_first = far[mixed[:, 0]]
+    far_end = np.where(far_first, mixed[:, 0], mixed[:, 1])
+    near_end = np.where(far_first, mixed[:, 1], mixed[:, 0])
+    keep = near[near_end]
+    labels, first = np.unique(component[far_end[keep]], return_index=True)
+    neighbour_sign = np.sign(values[near_end[keep][first]])
+    sign[labels] = np.where(neighbour_sign == 0, 1.0, neighbour_sign)
+    far_index = np.flatnonzero(far)
+    components = component[far_index]
+    missing, first_vertex = np.unique(components, return_index=True)
+    unsigned = sign[missing] == 0
+    if unsigned.any():
+        probes = far_index[first_vertex[unsigned]]
+        probe_sign = np.sign(exact_signed(solid.distance, points[probes]))
+        sign[missing[unsigned]] = np.where(probe_sign == 0, 1.0, probe_sign)
+    values[far_index] = sign[components] * lower[far_index]
+    return values
+
+
+def _vertex_bands(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Per vertex, the longest edge of the triangles around it (slightly enlarged), mm."""
+    corners = points[triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1) * (1 + 1e-9)
+    band = np.zeros(len(points))
+    np.maximum.at(band, triangles.ravel(), np.repeat(longest, 3))
+    return band
+
+
+def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
+    """The part of a surface inside a closed mesh (e.g. the resection surface inside the
+    liver), cut along the mesh by linear interpolation of the exact signed distance."""
+    surface, points, _ = triangle_mesh(surface, "the resection surface")
+    solid = closed_surface(closed_mesh, "the liver surface")
+    edge = longest_edge(surface)
+    values = signed_near(solid, points, edge, triangles_of(surface), per_vertex_band=True)
+    return clip_by_values(surface, values)
+
+
+def longest_edge(surface: vtk.vtkPolyData) -> float:
+    return longest_edge_of(points_of(surface), triangles_of(surface))
+
+
+def longest_edge_of(points: np.ndarray, triangles: np.ndarray) -> float:
+    if len(triangles) == 0:
+        return 0.0
+    corners = points[triangles]
+    return float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2))) * (1 + 1e-9)
+
+
+def clip_by_values(surface: vtk.vtkPolyData, values: np.ndarray) -> vtk.vtkPolyData:
+    """Keep the part of the surface where the interpolated values are <= 0."""
+    copy = vtk.vtkPolyData()
+    copy.ShallowCopy(surface)
+    scalars = numpy_support.numpy_to_vtk(values, deep=True)
+    scalars.SetName("_clip_values")
+    copy.GetPointData().SetScalars(scalars)
+    clip = vtk.vtkClipPolyData()
+    clip.SetInputData(copy)
+    clip.SetValue(0.0)
+    clip.InsideOutOn()
+    clip.Update()
+    triangulate = vtk.vtkTriangleFilter()
+    triangulate.SetInputConnection(clip.GetOutputPort())
+    triangulate.PassLinesOff()
+    triangulate.PassVertsOff()
+    triangulate.Update()
+    output = vtk.vtkPolyData()
+    output.ShallowCopy(triangulate.GetOutput())
+    output.GetPointData().RemoveArray("_clip_values")
+    return output
+
+
+def segments_cross_triangles(start, end, a, b, c) -> np.ndarray:
+    """Row-wise closed segment-triangle intersection (Moller & Trumbore 1997), inclusive
+    with a relative slack of 1e-9; coplanar pairs count as not crossing."""
+    direction = end - start
+    edge1, edge2 = b - a, c - a
+    p = np.cross(direction, edge2)
+    det = np.einsum("ij,ij->i", edge1, p)
+    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1) * np.linalg.norm(direction, axis=1)
+    ok = np.abs(det) > 1e-12 * scale
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = start - a
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, edge1)
+    v = np.einsum("ij,ij->i", direction, q) * inv
+    t = np.einsum("ij,ij->i", edge2, q) * inv
+    slack = 1e-9
+    return ok & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t >= -slack) & (t <= 1 + slack)
+
+
+def pairs_within(query: np.ndarray, radius: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (query i, target j) with |query_i - target_j| <= radius_i."""
+    if len(query) == 0 or len(targets) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    found = cKDTree(targets).query_ball_point(query, radius)
+    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    if counts.sum() == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.repeat(np.arange(len(query)), counts), np.concatenate([f for f in found if f]).astype(np.int64)
+
+
+def _edge_keys(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Undirected edges as integer keys ``low * base + high``: unique keys and their counts."""
+    pairs = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    base = int(pairs.max()) + 1
+    keys, counts = np.unique(pairs[:, 0] * base + pairs[:, 1], return_counts=True)
+    return keys, counts, base
+
+
+def unique_edges(triangles: np.ndarray) -> np.ndarray:
+    """Unique undirected edges (e, 2) of triangles, lower index first."""
+    if len(triangles) == 0:
+        return np.zeros((0, 2), np.int64)
+    keys, _, base = _edge_keys(triangles)
+    return np.stack(np.divmod(keys, base), axis=1)
+
+
+def triangle_areas(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, float]:
+    """Area of each triangle, and the longest edge of the mesh."""
+    # Coordinate by coordinate: much faster than gathering (m, 3, 3) corner arrays.
+    x, y, z = (np.ascontiguousarray(points[:, k]) for k in range(3))
+    i, j, k = (np.ascontiguousarray(triangles[:, c]) for c in range(3))
+    ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
+    vx, vy, vz = x[k] - x[i], y[k] - y[i], z[k] - z[i]
+    wx, wy, wz = vx - ux, vy - uy, vz - uz
+    area = 0.5 * np.sqrt((uy * vz - uz * vy) ** 2 + (uz * vx - ux * vz) ** 2 + (ux * vy - uy * vx) ** 2)
+    squared = np.maximum(
+        np.maximum(ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz), wx * wx + wy * wy + wz * wz
+    )
+    return area, float(np.sqrt(squared.max())) * (1 + 1e-9) if len(squared) else 0.0

@@ -1,0 +1,591 @@
+"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks, grid meshes.
+
+Shared by :mod:`liverplan.stages.filling` (the grid spanning a contour, METHOD.md section 3) and
+:mod:`liverplan.stages.surface` (triangle meshes of sampled surfaces). A grid is an array
+``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters ``(u_i, v_j)``; chart
+grids have k = 2 (or 3 with a height) coordinates, meshes k = 3.
+
+References: S. A. Coons, *Surfaces for computer-aided design of space forms*, MIT 1967;
+J. F. Thompson, Z. U. A. Warsi, C. W. Mastin, *Numerical Grid Generation*, 1985, ch. 6
+(elliptic grid generation, Winslow's equations).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import vtk
+from vtk.util import numpy_support
+
+from ..errors import InputError
+from .geometry import polydata_from_arrays
+
+__all__ = [
+    "coons",
+    "ring",
+    "signed_area",
+    "folded_cells",
+    "is_simple",
+    "untangle",
+    "grid_triangles",
+    "grid_tcoords",
+    "grid_mesh",
+    "grid_mesh_views",
+    "grid_normals",
+]
+
+#: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
+#: excite oscillations on badly folded grids) and the sweep limit per grid level.
+UNTANGLE_RELAXATION = 1.5
+#: Name of the field data array of a grid mesh holding its (count_u, count_v).
+GRID_SHAPE_ARRAY = "GridShape"
+UNTANGLE_MAX_SWEEPS = 200
+
+
+def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """Bilinearly blended Coons patch of four boundary curves sampled at uniform parameters.
+
+    ``G(u, v) = (1-v) c0(u) + v c1(u) + (1-u) d0(v) + u d1(v) - [(1-u)(1-v) P00 + u (1-v) P10
+    + (1-u) v P01 + u v P11]`` (Coons 1967; Farin, *Curves and Surfaces for CAGD*, ch. 22).
+
+    Parameters
+    ----------
+    c0, c1 : (n1, k) float ndarrays
+        Curves at v = 0 and v = 1, from u = 0 to u = 1.
+    d0, d1 : (n2, k) float ndarrays
+        Curves at u = 0 and u = 1, from v = 0 to v = 1; their ends are the corners of c0, c1.
+
+    Returns
+    -------
+    (n1, n2, k) float64 ndarray whose boundary rows and columns are the curves exactly.
+    """
+    u = np.linspace(0.0, 1.0, len(c0))[:, None, None]
+    v = np.linspace(0.0, 1.0, len(d0))[None, :, None]
+    p00, p10, p01, p11 = c0[0], c0[-1], c1[0], c1[-1]
+    grid = (
+        (1.0 - v) * c0[:, None]
+        + v * c1[:, None]
+        + (1.0 - u) * d0[None, :]
+        + u * d1[None, :]
+        - ((1.0 - u) * (1.0 - v) * p00 + u * (1.0 - v) * p10 + (1.0 - u) * v * p01 + u * v * p11)
+    )
+    grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
+    return grid
+
+
+def ring(grid: np.ndarray) -> np.ndarray:
+    """Boundary of a grid (n1, n2, k) as a closed polyline, in contour order."""
+    return np.concatenate([grid[:-1, 0], grid[-1, :-1], grid[:0:-1, -1], grid[0, :0:-1]])
+
+
+def signed_area(polygon: np.ndarray) -> float:
+    """Shoelace area of a closed 2D polygon (m, 2): positive when counter-clockwise."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def folded_cells(flat: np.ndarray) -> int:
+    """Cells with fewer than three corner Jacobians of the boundary's orientation.
+
+    A quadrilateral with at most one non-positive corner Jacobian is simple and
+    positively oriented (at most one reflex corner); triangulating each such cell through
+    its reflex corner gives positive triangles only, so with a simple boundary the grid
+    is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
+    first two coordinates are used.
+    """
+    x, y = flat[..., 0], flat[..., 1]
+    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
+    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
+    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
+    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
+    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
+    positive = (
+        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
+        + (sign * (abx * bcy - aby * bcx) > 0)
+        + (sign * (dcx * bcy - dcy * bcx) > 0)
+        + (sign * (dcx * ady - dcy * adx) > 0)
+    )
+    return int(np.count_nonzero(positive < 3))
+
+
+def is_simple(polygon: np.ndarray) -> bool:
+    """True when no two non-adjacent edges of the closed 2D polygon intersect."""
+    start = polygon
+    end = np.roll(polygon, -1, axis=0)
+    count = len(polygon)
+    i, j = np.triu_indices(count, k=2)
+    keep = ~((i == 0) & (j == count - 1))
+    i, j = i[keep], j[keep]
+
+    def orient(a, b, c):
+        return np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    p, q, r, s = start[i], end[i], start[j], end[j]
+    crossing = (orient(p, q, r) * orient(p, q, s) < 0) & (orient(r, s, p) * orient(r, s, q) < 0)
+    return not bool(np.any(crossing))
+
+
+def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
+    """A planar grid spanning given boundary curves, untangled by Winslow's equations.
+
+    Solves ``a x_uu - 2 b x_uv + c x_vv = 0`` with ``a = |x_v|^2``, ``b = x_u . x_v``,
+    ``c = |x_u|^2`` (Thompson, Warsi & Mastin 1985, ch. 6), boundary fixed: the inverse of
+    a harmonic map onto the parameter square, which never folds on a simply connected
+    planar domain (a folded Coons patch of a non-convex contour is the usual start).
+    Gauss-Seidel needs of the order of n^2 sweeps on an n x n grid but a handful once
+    started from the interpolated coarser solution, so grids are halved down to about
+    12 x 12, solved there from a Coons patch, and each finer grid starts from the
+    bilinear interpolation of the coarser one (nested iteration). Each level stops at
+    its first fold-free state, once converged (the sweeps no longer move the grid: a
+    coarse grid cannot resolve a narrow notch, so its folds may never vanish), or at
+    ``UNTANGLE_MAX_SWEEPS``, and keeps its least folded state (see ``_winslow_sweeps``).
+    At a sharp reentrant corner of the boundary the discrete solution can keep a few
+    folded cells; their vertices are then moved by a vectorised local search (see
+    ``_repair_folds``).
+
+    Parameters
+    ----------
+    boundary_of : callable
+        ``boundary_of((n1, n2))`` gives the chart boundary curves (c0, c1, d0, d1) of a
+        grid of that shape (as for :func:`coons`), k >= 2 coordinates each.
+    shape : (int, int)
+        The final grid shape.
+
+    Returns
+    -------
+    (n1, n2, k) float64 ndarray
+        The least folded grid reached (see :func:`folded_cells`). The first two
+        coordinates drive the metric; further ones (a height) follow the same equations
+        and so become harmonic functions over the planar domain.
+    """
+    shapes = [tuple(shape)]
+    while min(shapes[-1]) > 12:
+        shapes.append(tuple((n + 1) // 2 for n in shapes[-1]))
+    flat = None
+    for level_shape in reversed(shapes):
+        c0, c1, d0, d1 = boundary_of(level_shape)
+        if flat is None:
+            flat = coons(c0, c1, d0, d1)
+        else:
+            flat = _refine(flat, level_shape)
+            flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = c0, c1, d0, d1
+        flat = _winslow_sweeps(flat)
+    if folded_cells(flat):
+        flat = _repair_folds(flat)
+    return flat
+
+
+def _corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
+    """Corner cross products (..., n1 - 1, n2 - 1, 4) of every cell of (..., n1, n2, k) grids, signed."""
+    x, y = flat[..., 0], flat[..., 1]
+    abx, aby = x[..., 1:, :-1] - x[..., :-1, :-1], y[..., 1:, :-1] - y[..., :-1, :-1]
+    adx, ady = x[..., :-1, 1:] - x[..., :-1, :-1], y[..., :-1, 1:] - y[..., :-1, :-1]
+    bcx, bcy = x[..., 1:, 1:] - x[..., 1:, :-1], y[..., 1:, 1:] - y[..., 1:, :-1]
+    dcx, dcy = x[..., 1:, 1:] - x[..., :-1, 1:], y[..., 1:, 1:] - y[..., :-1, 1:]
+    corners = [abx * ady - aby * adx, abx * bcy - aby * bcx, dcx * bcy - dcy * bcx, dcx * ady - dcy * adx]
+    return sign * np.stack(corners, axis=-1)
+
+
+#: Pattern-search steps per colour and round of the fold repair.
+PATTERN_STEPS = 4
+
+
+def _repair_folds(flat: np.ndarray, rounds: int = 18) -> np.ndarray:
+    """Move the interior vertices of folded cells until no cell folds (vectorised search).
+
+    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
+    2000): each vertex is placed where the worst of its four cells is best, measured by
+    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
+    and oriented, see :func:`folded_cells`). The vertices of folded cells (and, in the
+    second and third of every three rounds, one or two rings of their neighbours: a fold
+    squeezed between fixed vertices needs room made around it) are moved together, one of four colours
+    ``(i % 2, j % 2)`` at a time (two vertices of a colour share no cell, so their moves
+    are independent), each to the best of a pattern of candidate positions around it:
+    the mean of its four neighbours and points on rings of shrinking radius. Moves are
+    only kept when they improve; the least folded state is returned; further coordinates
+    (a height) stay.
+    """
+    flat = flat.copy()
+    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
+    n1, n2 = flat.shape[:2]
+    angles = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    radii = np.array([1.2, 0.6, 0.3, 0.15, 0.075, 0.03, 0.01])
+    pattern = (radii[:, None, None] * directions[None]).reshape(-1, 2)  # (56, 2), in units of the local step
+    best, best_folds = flat.copy(), n1 * n2
+    for round_index in range(rounds):
+        jacobians = _corner_jacobians(flat, sign)
+        folded = np.count_nonzero(jacobians > 0, axis=-1) < 3
+        folds = int(np.count_nonzero(folded))
+        if folds < best_folds:
+            best, best_folds = flat.copy(), folds
+        if not folds:
+            break
+        touched = _dilate_cells(folded, 1 + round_index % 3)
+        touched[[0, -1], :] = False
+        touched[:, [0, -1]] = False  # boundary vertices stay on the contour
+        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
+            i, j = np.nonzero(touched[pi::2, pj::2])
+            if len(i) == 0:
+                continue
+            i, j = 2 * i + pi, 2 * j + pj
+            rows = i[:, None, None] + np.arange(-1, 2)[None, :, None]
+            columns = j[:, None, None] + np.arange(-1, 2)[None, None, :]
+            for _ in range(PATTERN_STEPS):
+                flat[i, j, :2] = _best_position(flat[rows, columns, :2], sign, pattern)
+    if folded_cells(flat) < best_folds:
+        return flat
+    return best
+
+
+def _best_position(patch: np.ndarray, sign: float, pattern: np.ndarray) -> np.ndarray:
+    """Best of the candidate positions of the centres of 3 x 3 vertex patches (m, 3, 3, 2).
+
+    Candidates: the current centre, the mean of its four neighbours, and the centre plus
+    ``pattern`` (C, 2) scaled by the local step. The score of a position is the smallest,
+    over the four cells around the centre, of the cell's second-smallest corner Jacobian;
+    the current centre wins ties, so a vertex only moves when its worst cell improves.
+    """
+    centre = patch[:, 1, 1]
+    step = 0.5 * (
+        np.linalg.norm(patch[:, 2, 1] - patch[:, 0, 1], axis=1)
+        + np.linalg.norm(patch[:, 1, 2] - patch[:, 1, 0], axis=1)
+    )
+    neighbours = 0.25 * (patch[:, 0, 1] + patch[:, 2, 1] + patch[:, 1, 0] + patch[:, 1, 2])
+    candidates = np.concatenate(
+        [centre[:, None], neighbours[:, None], centre[:, None] + step[:, None, None] * pattern[None]], axis=1
+    )  # (m, C + 2, 2)
+    trial = np.broadcast_to(patch[:, None], (len(patch), candidates.shape[1], 3, 3, 2)).copy()
+    trial[:, :, 1, 1] = candidates
+    score = np.sort(_corner_jacobians(trial, sign), axis=-1)[..., 1].min(axis=(-1, -2))  # (m, C + 2)
+    best = np.argmax(score, axis=1)  # the first maximum: the current centre on ties
+    return candidates[np.arange(len(patch)), best]
+
+
+def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
+    """Vertices (n1, n2) within ``grow - 1`` vertex rings of the given cells (n1 - 1, n2 - 1)."""
+    n1, n2 = cells.shape[0] + 1, cells.shape[1] + 1
+    vertices = np.zeros((n1, n2), dtype=bool)
+    for a in (0, 1):
+        for b in (0, 1):
+            vertices[a : n1 - 1 + a, b : n2 - 1 + b] |= cells
+    for _ in range(grow - 1):
+        grown = vertices.copy()
+        grown[1:] |= vertices[:-1]
+        grown[:-1] |= vertices[1:]
+        grown[:, 1:] |= vertices[:, :-1]
+        grown[:, :-1] |= vertices[:, 1:]
+        vertices = grown
+    return vertices
+
+
+def _refine(flat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear interpolation (in the uniform grid parameters) of a grid onto a finer shape.
+
+    Separable: the interpolation matrices are applied one axis at a time, each a plain
+    matrix product (``A @ G @ B^T`` per coordinate) rather than one three-operand
+    contraction.
+    """
+    matrices = []
+    for coarse, fine in zip(flat.shape[:2], shape):
+        position = np.linspace(0.0, coarse - 1.0, fine)
+        lower = np.minimum(np.floor(position).astype(int), coarse - 2)
+        weight = position - lower
+        matrix = np.zeros((fine, coarse))
+        matrix[np.arange(fine), lower] = 1.0 - weight
+        matrix[np.arange(fine), lower + 1] = weight
+        matrices.append(matrix)
+    n1, n2, k = flat.shape
+    along_first = (matrices[0] @ flat.reshape(n1, n2 * k)).reshape(shape[0], n2, k)
+    return np.matmul(matrices[1], along_first)  # (fine1, fine2, k): (fine2, n2) @ (fine1, n2, k)
+
+
+#: Sweeps between fold and convergence checks of the Winslow iteration, and the largest
+#: movement of a point in the last sweep (relative to the grid's extent) at which it has
+#: converged: no later sweep would change the least folded state.
+UNTANGLE_CHECK_EVERY = 5
+UNTANGLE_TOLERANCE = 1e-5
+
+
+def _winslow_sweeps(flat: np.ndarray) -> np.ndarray:
+    """Winslow smoothing of a folded grid in its chart, boundary fixed (see fill_contour).
+
+    The first two coordinates define the metric coefficients; every coordinate is updated
+    with them. Gauss-Seidel over four colours (``(i % 2, j % 2)``: no two points of a colour
+    share the 9-point stencil) with over-relaxation. Every ``UNTANGLE_CHECK_EVERY`` sweeps
+    folds are counted and the iteration's progress checked: it stops at the first
+    fold-free state, once converged (the last sweep moved no point by more than
+    ``UNTANGLE_TOLERANCE`` times the grid's extent: coarse levels cannot resolve a narrow
+    notch, so their folds never vanish, and sweeping on to the limit changed nothing), or
+    at ``UNTANGLE_MAX_SWEEPS``, and returns the least folded state seen. If the folds grow,
+    over-relaxation is dropped (it can excite an oscillation on badly folded grids).
+    """
+    grid = flat.transpose(2, 0, 1).copy()  # (k, n1, n2)
+    n1, n2 = grid.shape[1:]
+    extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
+    best, best_folds = grid.copy(), folded_cells(flat)
+    if best_folds == 0:
+        return flat
+    relaxation = UNTANGLE_RELAXATION
+    colours = []
+    for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
+        rows, columns = slice(1 + pi, n1 - 1, 2), slice(1 + pj, n2 - 1, 2)
+        colours.append(
+            (
+                rows,
+                columns,
+                slice(2 + pi, n1, 2),
+                slice(pi, n1 - 2, 2),
+                slice(2 + pj, n2, 2),
+                slice(pj, n2 - 2, 2),
+            )
+        )
+    for sweep in range(1, UNTANGLE_MAX_SWEEPS + 1):
+        check = sweep % UNTANGLE_CHECK_EVERY == 0
+        moved = 0.0
+        for rows, columns, east_rows, west_rows, north_columns, south_columns in colours:
+            east, west = grid[:, east_rows, columns], grid[:, west_rows, columns]
+            north, south = grid[:, rows, north_columns], grid[:, rows, south_columns]
+            ux, uy = east[0] - west[0], east[1] - west[1]
+            vx, vy = north[0] - south[0], north[1] - south[1]
+            a = vx * vx + vy * vy
+            b = ux * vx + uy * vy
+            c = ux * ux + uy * uy
+            twist = (
+                grid[:, east_rows, north_columns]
+                - grid[:, east_rows, south_columns]
+                - grid[:, west_rows, north_columns]
+                + grid[:, west_rows, south_columns]
+            )
+            # Central differences with unit spacing (the factors of 2 cancel in the ratio);
+            # a + c = 0 only where all four neighbours coincide.
+            scale = 2.0 * np.maximum(a + c, 1e-300)
+            centre = grid[:, rows, columns]
+            delta = relaxation * (
+                (a * (east + west) + c * (north + south) - 0.5 * b * twist) / scale - centre
+            )
+            centre += delta
+            if check and delta[0].size:  # a colour class is empty on grids with one interior line
+                moved = max(moved, float(np.abs(delta[:2]).max()))
+        if not check:
+            continue
+        folds = folded_cells(grid.transpose(1, 2, 0))
+        if folds < best_folds:
+            best, best_folds = grid.copy(), folds
+        elif folds > best_folds:
+            relaxation = 1.0
+        if best_folds == 0 or moved <= UNTANGLE_TOLERANCE * extent:
+            break
+    return best.transpose(1, 2, 0).copy()
+
+
+@lru_cache(maxsize=16)
+def grid_triangles(count_u: int, count_v: int) -> np.ndarray:
+    """Triangles of a ``count_u x count_v`` vertex grid (vertex ``i * count_v + j``), read-only.
+
+    Wound counter-clockwise in (u, v), so each triangle's right-hand normal follows
+    ``S_u x S_v``. Each quad a=(i, j), b=(i+1, j), c=(i+1, j+1), d=(i, j+1) is split along
+    the diagonal through the nearest patch corner: the corner cells of a patch spanning a
+    smooth contour have two nearly collinear boundary edges, and a triangle made of
+    those three boundary points would be a sliver of either orientation.
+
+    Returns
+    -------
+    (2 (count_u - 1) (count_v - 1), 3) int64 ndarray
+    """
+    i, j = np.meshgrid(np.arange(count_u - 1), np.arange(count_v - 1), indexing="ij")
+    a = i * count_v + j
+    b, c, d = a + count_v, a + count_v + 1, a + 1
+    through_ac = ((i < (count_u - 1) / 2) == (j < (count_v - 1) / 2))[..., None]
+    first = np.where(through_ac, np.stack([a, b, c], -1), np.stack([a, b, d], -1))
+    second = np.where(through_ac, np.stack([a, c, d], -1), np.stack([b, c, d], -1))
+    triangles = np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)]).astype(np.int64)
+    triangles.setflags(write=False)
+    return triangles
+
+
+@lru_cache(maxsize=16)
+def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
+    """``(u, v)`` of every vertex of a uniform ``count_u x count_v`` grid: (n, 2), read-only."""
+    u, v = np.meshgrid(np.linspace(0.0, 1.0, count_u), np.linspace(0.0, 1.0, count_v), indexing="ij")
+    tcoords = np.stack([u.ravel(), v.ravel()], axis=1)
+    tcoords.setflags(write=False)
+    return tcoords
+
+
+def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+    """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
+
+    Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
+    :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
+    are allocated, not initialised. The field data array "GridShape" holds
+    ``(count_u, count_v)``.
+
+    Returns
+    -------
+    polydata : vtkPolyData
+    points : (count_u, count_v, 3) float64 ndarray
+    normals : (count_u, count_v, 3) float32 ndarray
+        Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
+    """
+    cells_template, tcoords_template = _mesh_templates(count_u, count_v)
+    polydata = vtk.vtkPolyData()
+    vtk_points, points = _new_vtk_array(count_u * count_v, 3)
+    polydata.SetPoints(vtk.vtkPoints())
+    polydata.GetPoints().SetData(vtk_points)
+    cells = vtk.vtkCellArray()
+    cells.DeepCopy(cells_template)
+    polydata.SetPolys(cells)
+    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
+    polydata.GetPointData().SetNormals(vtk_normals)
+    tcoords = vtk.vtkFloatArray()
+    tcoords.DeepCopy(tcoords_template)
+    polydata.GetPointData().SetTCoords(tcoords)
+    grid_shape = vtk.vtkIntArray()
+    grid_shape.SetName(GRID_SHAPE_ARRAY)
+    grid_shape.InsertNextValue(count_u)
+    grid_shape.InsertNextValue(count_v)
+    polydata.GetFieldData().AddArray(grid_shape)
+    shape = (count_u, count_v, 3)
+    return polydata, points.reshape(shape), normals.reshape(shape)
+
+
+def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
+    """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
+
+    The points are float64, the normals float32, as :func:`grid_mesh` makes them.
+
+    Lets a displayed mesh be updated in place (no allocation) after an edit.
+
+    Raises
+    ------
+    InputError
+        If the mesh is not a ``count_u x count_v`` grid mesh made by :func:`grid_mesh`.
+    """
+    points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
+    normals = polydata.GetPointData().GetNormals() if points is not None else None
+    recorded = polydata.GetFieldData().GetArray(GRID_SHAPE_ARRAY) if points is not None else None
+    count = count_u * count_v
+    if (
+        points is None
+        or recorded is None
+        or recorded.GetNumberOfTuples() != 2
+        or (recorded.GetValue(0), recorded.GetValue(1)) != (count_u, count_v)
+        or normals is None
+        or points.GetNumberOfPoints() != count
+        or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
+        or points.GetData().GetDataType() != vtk.VTK_DOUBLE
+        or normals.GetDataType() != vtk.VTK_FLOAT
+        or normals.GetNumberOfComponents() != 3
+    ):
+        raise InputError(
+            f"the mesh to update is not a {count_u} x {count_v} surface mesh made by mesh(): "
+            "mesh with the same resolution first, or leave 'into' out"
+        )
+    shape = (count_u, count_v, 3)
+    return (
+        numpy_support.vtk_to_numpy(points.GetData()).reshape(shape),
+        numpy_support.vtk_to_numpy(normals).reshape(shape),
+    )
+
+
+def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.ndarray) -> None:
+    """Unit vertex normals ``S_u x S_v / |S_u x S_v|`` of a grid mesh, written into ``out``.
+
+    Parameters
+    ----------
+    points : (R_u, R_v, 3) float ndarray
+        Grid vertices.
+    du, dv : (3, R_u, R_v) float ndarrays
+        Partial derivatives at the vertices, coordinate axis first.
+    out : (R_u, R_v, 3) float ndarray
+        Receives the normals.
+
+    Notes
+    -----
+    Where the analytic normal is undefined, or opposes the normal of the vertex's cell
+    on the boundary ring, the cell's normal is used: at the corners of a patch spanning
+    a smooth contour ``S_u`` and ``S_v`` are antiparallel, so there the analytic normal
+    has no reliable direction (corners always take their cell's).
+    """
+    normals = np.empty(du.shape)
+    normals[0] = du[1] * dv[2] - du[2] * dv[1]
+    normals[1] = du[2] * dv[0] - du[0] * dv[2]
+    normals[2] = du[0] * dv[1] - du[1] * dv[0]
+    length = np.sqrt(np.einsum("kij,kij->ij", normals, normals))
+    _repair_mesh_normals(points, normals, length)
+    np.divide(normals, length, out=out.transpose(2, 0, 1))
+
+
+def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.ndarray) -> None:
+    """Replace undefined or cell-contradicting vertex normals (in place) by their cell's.
+
+    ``points`` (R_u, R_v, 3); ``normals`` (3, R_u, R_v) not normalised; ``length`` their
+    norms, updated with them. The cell of vertex (i, j) is (min(i, R_u - 2), min(j, R_v - 2));
+    its normal is the cross product of its diagonals (the bilinear cell's normal at its
+    centre). Checked: the boundary ring, where a patch spanning a smooth contour
+    degenerates (its corners are always replaced), and vertices with a vanishing analytic
+    normal; inside, S_u x S_v is the surface's own normal.
+    """
+    i, j, replace_always = _boundary_ring(*points.shape[:2])
+    tiny = 1e-12 * max(float(length.max()), 1e-300)
+    if length.min() <= tiny:
+        degenerate_i, degenerate_j = np.nonzero(length <= tiny)
+        i, j = np.concatenate([i, degenerate_i]), np.concatenate([j, degenerate_j])
+        replace_always = np.concatenate([replace_always, np.ones(len(degenerate_i), dtype=bool)])
+    ci, cj = np.minimum(i, points.shape[0] - 2), np.minimum(j, points.shape[1] - 2)
+    cells = np.cross(points[ci + 1, cj + 1] - points[ci, cj], points[ci, cj + 1] - points[ci + 1, cj])
+    bad = replace_always | (np.einsum("ki,ik->i", normals[:, i, j], cells) <= 0.0)
+    normals[:, i[bad], j[bad]] = cells[bad].T
+    length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
+
+
+def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):
+    """A new VTK array (float64 by default) and a writeable numpy view of its memory (n, components)."""
+    array = kind()
+    array.SetNumberOfComponents(components)
+    array.SetNumberOfTuples(tuples)
+    if name:
+        array.SetName(name)
+    return array, numpy_support.vtk_to_numpy(array)
+
+
+@lru_cache(maxsize=16)
+def _mesh_templates(count_u: int, count_v: int):
+    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh.
+
+    The cells use 32-bit storage and the texture coordinates float32: half the memory a
+    new mesh has to fill (its cost is mostly first touches of fresh pages).
+    """
+    triangles = grid_triangles(count_u, count_v)
+    if count_u * count_v >= 2**31:
+        return polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys(), _tcoords(
+            count_u, count_v
+        )
+    cells = vtk.vtkCellArray()
+    offsets = np.arange(0, triangles.size + 1, 3, dtype=np.int32)
+    cells.SetData(
+        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=vtk.VTK_TYPE_INT32),
+        numpy_support.numpy_to_vtk(
+            triangles.ravel().astype(np.int32), deep=True, array_type=vtk.VTK_TYPE_INT32
+        ),
+    )
+    return cells, _tcoords(count_u, count_v)
+
+
+def _tcoords(count_u: int, count_v: int) -> vtk.vtkFloatArray:
+    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v).astype(np.float32), deep=True)
+    tcoords.SetName("TCoords")
+    return tcoords
+
+
+@lru_cache(maxsize=16)
+def _boundary_ring(count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices (i, j) of the boundary vertices of a grid, and which of them are corners."""
+    ring = np.zeros((count_u, count_v), dtype=bool)
+    ring[[0, -1], :] = True
+    ring[:, [0, -1]] = True
+    i, j = np.nonzero(ring)
+    corner = ((i == 0) | (i == count_u - 1)) & ((j == 0) | (j == count_v - 1))
+    return i, j, corner

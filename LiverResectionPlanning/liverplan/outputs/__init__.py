@@ -1,0 +1,5 @@
+"""What a plan produces for people: reports, renders, resectograms, and atomic output
+folders.
+
+Imports every layer up to :mod:`liverplan.planning`.
+"""

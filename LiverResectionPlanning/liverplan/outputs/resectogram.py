@@ -1,0 +1,608 @@
+"""Resectograms: the resection surface unrolled into its (u, v) parameter square.
+
+After Meng et al., "Resectograms: planning liver resections with a 2D map of the cut"
+(VCBM 2023, the main view of Slicer-Liver): every sample ``S(u, v)`` of a resection surface
+(:meth:`~liverplan.stages.surface.BezierSurface.evaluate`, its own evaluator) carries its exact
+signed distance (:mod:`liverplan.kernels.distance`, negative inside) to the nearest tumour, to each
+vessel ("portal", "hepatic") and to the liver surface. The map shows at a glance where
+along the cut the margin is thin and which vessels the cut divides:
+
+- the in-liver region (liver distance <= 0: where the surface actually cuts parenchyma),
+  outlined; outside it the map is pale;
+- the vessel crossings of :func:`liverplan.stages.margins.vessel_contacts` (those of the plan when
+  it has them), each at the (u, v) of its cross-section's centre, with its calibre;
+- the point of smallest margin (the in-liver sample nearest a tumour, refined).
+
+Colours are those of the margin map (:func:`liverplan.outputs.render.margin_colours`: steps at 0,
+the threshold and threshold + uncertainty), for the tumour and the vessel panels alike.
+
+``lp.resectogram(plan, case)`` calls :func:`resectogram` (this module is callable)::
+
+    maps = lp.resectogram(plan, case)          # one Resectogram per resection
+    maps[0].tumour_mm                          # (n_u, n_v) mm over maps[0].u, maps[0].v
+    png = maps[0].png()                        # the figure of the report
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import vtk
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from vtk.util import numpy_support
+
+from ..errors import InputError
+from ..kernels.distance import ClosedSurface, exact_signed, longest_edge_of, signed_near
+from ..kernels.geometry import points_of
+from ..kernels.grids import grid_triangles
+from ..stages.margins import margin_colours
+
+__all__ = ["Crossing", "Resectogram", "resectogram", "surface_resectogram", "resections", "DEFAULT_RESOLUTION"]
+
+#: Samples (n_u, n_v) of the (u, v) square: about 1 mm apart on a 130 mm cut.
+DEFAULT_RESOLUTION = (128, 128)
+
+# A crossing's centre farther than this from the patch lies on the extension skirt.
+_SKIRT_OFFSET_MM = 1.0
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """A vessel crossing placed on the resectogram.
+
+    Attributes
+    ----------
+    vessel : str
+    index : int
+        Number within that vessel (largest cross-section first, as in ``vessel_contacts``).
+    calibre_mm, area_mm2 : float
+        Of the :class:`~liverplan.stages.margins.VesselContact`.
+    centre_mm : (3,) float ndarray
+        Centre of the cross-section, LPS mm.
+    uv : (2,) float ndarray
+        Parameters of the patch point nearest the centre.
+    offset_mm : float
+        Distance from the centre to ``S(uv)``.
+    on_skirt : bool
+        The crossing lies on the extension skirt beyond the patch's edge (``uv`` is then on
+        the square's border, the nearest patch point).
+    """
+
+    vessel: str
+    index: int
+    calibre_mm: float
+    area_mm2: float
+    centre_mm: np.ndarray
+    uv: np.ndarray
+    offset_mm: float
+    on_skirt: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Resectogram:
+    """Distances over the (u, v) square of one resection surface.
+
+    Arrays are indexed ``[i, j]`` at ``(u[i], v[j])`` and read-only.
+
+    Attributes
+    ----------
+    name : str
+        The resection ("resection 1", ...).
+    u, v : (n_u,), (n_v,) float ndarrays
+        Parameters of the samples, uniform in [0, 1].
+    points_mm : (n_u, n_v, 3) float ndarray
+        ``S(u, v)``, LPS mm.
+    tumour_mm : (n_u, n_v) float ndarray
+        Exact signed distance to the nearest tumour (negative inside one), mm.
+    tumour_index : (n_u, n_v) int ndarray
+        Which tumour is nearest (0-based, the case's order).
+    vessel_mm : dict of str -> (n_u, n_v) float ndarray
+        Exact signed distance to each vessel of the case, mm.
+    liver_mm : (n_u, n_v) float ndarray
+        Exact signed distance to the liver surface (negative inside), mm.
+    in_liver : (n_u, n_v) bool ndarray
+        ``liver_mm <= 0``: the surface cuts parenchyma there.
+    outline_uv : tuple of (k, 2) float ndarrays
+        The in-liver region's boundary (``liver_mm = 0``, linear interpolation) as polylines
+        in (u, v); a closed one repeats its first point. Where the region reaches the
+        square's border the cut goes on along the skirt.
+    crossings : tuple of Crossing
+    min_margin_mm : float
+        Smallest ``tumour_mm`` over the in-liver region (refined between samples).
+    min_uv : (2,) float ndarray
+    min_on_surface_mm, min_on_tumour_mm : (3,) float ndarrays
+        The closest surface-tumour point pair, LPS mm.
+    min_tumour_index : int
+    threshold_mm, uncertainty_mm : float
+        The colour steps (margin threshold and the uncertainty band above it).
+    """
+
+    name: str
+    u: np.ndarray
+    v: np.ndarray
+    points_mm: np.ndarray
+    tumour_mm: np.ndarray
+    tumour_index: np.ndarray
+    vessel_mm: dict
+    liver_mm: np.ndarray
+    in_liver: np.ndarray
+    outline_uv: tuple
+    crossings: tuple
+    min_margin_mm: float
+    min_uv: np.ndarray
+    min_on_surface_mm: np.ndarray
+    min_on_tumour_mm: np.ndarray
+    min_tumour_index: int
+    threshold_mm: float
+    uncertainty_mm: float
+
+    @property
+    def portal_mm(self) -> np.ndarray | None:
+        """Signed distance to the "portal" vessel (None when the case has none)."""
+        return self.vessel_mm.get("portal")
+
+    @property
+    def hepatic_mm(self) -> np.ndarray | None:
+        """Signed distance to the "hepatic" vessel (None when the case has none)."""
+        return self.vessel_mm.get("hepatic")
+
+    def image(self, quantity: str = "tumour", *, size: int = 256) -> np.ndarray:
+        """The map of one quantity as an RGB image, ``(size, size, 3)`` uint8.
+
+        ``quantity`` is "tumour" or a vessel name. Column x is ``u = x / (size - 1)``, row
+        y is ``v = 1 - y / (size - 1)`` (v up). Margin-map colours, pale outside the liver,
+        the in-liver outline black, the crossings of that vessel (or, for "tumour", the
+        smallest-margin point) marked.
+        """
+        if quantity != "tumour" and quantity not in self.vessel_mm:
+            raise InputError(f"unknown quantity {quantity!r}: choose 'tumour' or one of {sorted(self.vessel_mm)}")
+        return _map_image(self, quantity, int(size))
+
+    def png(self, *, panel_px: int = 240) -> bytes:
+        """The report's figure: one panel per quantity, marks, labels and the colour steps."""
+        return _figure_png(self, int(panel_px))
+
+
+def resections(plan) -> Iterator[tuple[str, object, vtk.vtkPolyData | None]]:
+    """(name, surface, mesh) of each resection of a plan, in order.
+
+    ``mesh`` is the evaluated mesh with its skirt, or None for a plan not evaluated (or
+    read from a file). A plan with a ``resections`` sequence (items with ``surface``,
+    optionally ``name`` and ``surface_mesh``) yields each; otherwise the plan's own.
+    """
+    several = getattr(plan, "resections", None)
+    if several:
+        for number, item in enumerate(several):
+            name = getattr(item, "name", None) or f"resection {number + 1}"
+            yield str(name), item.surface, getattr(item, "surface_mesh", None)
+        return
+    yield "resection 1", plan.surface, plan.surface_mesh
+
+
+def resectogram(
+    plan, case, *, resolution=DEFAULT_RESOLUTION, uncertainty_mm: float = 5.0, exact_within_mm: float | None = None
+) -> tuple[Resectogram, ...]:
+    """One :class:`Resectogram` per resection of a plan.
+
+    Parameters
+    ----------
+    plan : ResectionPlan
+        Evaluated or not; its vessel contacts are used when it has one resection and is
+        evaluated, otherwise they are computed (:func:`liverplan.stages.margins.vessel_contacts`).
+    case : Case
+        The case of the plan (liver, tumours, vessels; LPS mm).
+    resolution : (int, int)
+        Samples (n_u, n_v) of the parameter square, each 8 to 1024.
+    uncertainty_mm : float
+        Width of the yellow band above ``plan.parameters.margin_threshold_mm``.
+    exact_within_mm : float, optional
+        See :func:`surface_resectogram` (None: every distance exact).
+
+    Returns
+    -------
+    tuple of Resectogram.
+
+    Raises
+    ------
+    InputError
+        No tumour, a surface with no part inside the liver, bad resolution.
+    """
+    listed = list(resections(plan))
+    threshold = float(plan.parameters.margin_threshold_mm)
+    maps = []
+    for name, surface, mesh in listed:
+        if surface is None:
+            raise InputError(f"{name} has no parametric surface, only a mesh: a resectogram needs its (u, v)")
+        contacts = plan.vessel_contacts if (len(listed) == 1 and plan.evaluated) else None
+        if mesh is None:
+            mesh = surface.mesh(resolution=plan.parameters.mesh_resolution)
+        maps.append(
+            surface_resectogram(
+                surface, case, name=name, mesh=mesh, contacts=contacts, threshold_mm=threshold,
+                uncertainty_mm=uncertainty_mm, resolution=resolution, exact_within_mm=exact_within_mm,
+            )
+        )
+    return tuple(maps)
+
+
+def surface_resectogram(
+    surface,
+    case,
+    *,
+    name: str = "resection 1",
+    mesh: vtk.vtkPolyData | None = None,
+    contacts=None,
+    threshold_mm: float = 10.0,
+    uncertainty_mm: float = 5.0,
+    resolution=DEFAULT_RESOLUTION,
+    exact_within_mm: float | None = None,
+) -> Resectogram:
+    """The resectogram of one surface (see :func:`resectogram`).
+
+    Parameters
+    ----------
+    surface : BezierSurface or BSplineSurface
+    case : Case
+    mesh : vtkPolyData, optional
+        The surface's mesh (with its skirt) from which vessel crossings are found when
+        ``contacts`` is None (default: ``surface.mesh()``).
+    contacts : sequence of VesselContact, optional
+        The crossings to place (default: :func:`~liverplan.stages.margins.vessel_contacts` of the
+        mesh's in-liver part).
+    threshold_mm, uncertainty_mm : float
+        Colour steps.
+    resolution : (int, int)
+    exact_within_mm : float, optional
+        Distances are exact within this of each tumour and vessel, and within a grid edge
+        of the liver surface; farther ones are that value with the right sign (a lower
+        bound of their size), which is much faster on large vessel trees. None: exact
+        everywhere.
+    """
+    from ..stages.margins import in_liver_part, vessel_contacts
+
+    n_u, n_v = _resolution(resolution)
+    threshold_mm, uncertainty_mm = float(threshold_mm), float(uncertainty_mm)
+    if not (np.isfinite(threshold_mm) and threshold_mm >= 0 and np.isfinite(uncertainty_mm) and uncertainty_mm >= 0):
+        raise InputError("the margin threshold and the uncertainty band must be non-negative numbers of mm")
+    if not case.tumours:
+        raise InputError(f"case {case.name!r} has no tumour: a resectogram shows distances to tumours")
+    u, v = np.linspace(0.0, 1.0, n_u), np.linspace(0.0, 1.0, n_v)
+    points = surface.evaluate(u, v, grid=True)
+    flat = points.reshape(-1, 3)
+    liver = ClosedSurface(case.liver, "the liver surface")
+    tumours = [ClosedSurface(t, f"tumour {k + 1}") for k, t in enumerate(case.tumours)]
+    vessels = {str(k): ClosedSurface(m, f"the {k} vessel") for k, m in case.vessels.items()}
+    if exact_within_mm is not None and not float(exact_within_mm) > 0:
+        raise InputError(f"exact_within_mm must be a positive number of mm or None, got {exact_within_mm!r}")
+    triangles = grid_triangles(n_u, n_v)
+    # The neighbours' sign rule of signed_near needs a band of at least one grid edge.
+    band = None if exact_within_mm is None else max(float(exact_within_mm), longest_edge_of(flat, triangles))
+
+    def signed(solid, within=band):
+        return exact_signed(solid.distance, flat) if within is None else signed_near(solid, flat, within, triangles)
+
+    # The liver's map serves its sign and its zero line: exact within a grid edge is enough.
+    liver_mm = signed(liver, None if band is None else longest_edge_of(flat, triangles)).reshape(n_u, n_v)
+    per_tumour = np.stack([signed(t) for t in tumours])
+    tumour_index = np.argmin(per_tumour, axis=0)
+    tumour_mm = per_tumour[tumour_index, np.arange(len(flat))].reshape(n_u, n_v)
+    vessel_mm = {k: signed(s).reshape(n_u, n_v) for k, s in vessels.items()}
+    in_liver = liver_mm <= 0
+    if not in_liver.any():
+        raise InputError(f"{name}: the resection surface has no part inside the liver: nothing to map")
+    cell = np.array([1.0 / (n_u - 1), 1.0 / (n_v - 1)])
+
+    def margin_objective(samples):
+        values = np.min([exact_signed(t.distance, samples) for t in tumours], axis=0)
+        return np.where(exact_signed(liver.distance, samples) <= 0, values, np.inf)
+
+    first = np.unravel_index(np.argmin(np.where(in_liver, tumour_mm, np.inf)), in_liver.shape)
+    min_uv, min_mm, min_point = _refine(surface, margin_objective, (u[first[0]], v[first[1]]), cell)
+    nearest = int(np.argmin([exact_signed(t.distance, min_point[None])[0] for t in tumours]))
+    if contacts is None and vessels:
+        contacts = vessel_contacts(in_liver_part(mesh if mesh is not None else surface.mesh(), case.liver), case.vessels)
+    crossings = _place_crossings(surface, flat, (u, v), cell, contacts or ())
+    return Resectogram(
+        name=str(name),
+        u=_frozen(u),
+        v=_frozen(v),
+        points_mm=_frozen(points),
+        tumour_mm=_frozen(tumour_mm),
+        tumour_index=_frozen(tumour_index.reshape(n_u, n_v)),
+        vessel_mm={k: _frozen(a) for k, a in vessel_mm.items()},
+        liver_mm=_frozen(liver_mm),
+        in_liver=_frozen(in_liver),
+        outline_uv=tuple(_frozen(line) for line in _zero_lines(liver_mm, u, v)),
+        crossings=crossings,
+        min_margin_mm=float(min_mm),
+        min_uv=_frozen(min_uv),
+        min_on_surface_mm=_frozen(min_point),
+        min_on_tumour_mm=_frozen(tumours[nearest].closest_point(min_point)),
+        min_tumour_index=nearest,
+        threshold_mm=threshold_mm,
+        uncertainty_mm=uncertainty_mm,
+    )
+
+
+def _resolution(resolution) -> tuple[int, int]:
+    try:
+        n_u, n_v = (int(r) for r in resolution)
+    except (TypeError, ValueError):
+        raise InputError(f"resolution must be two integers (n_u, n_v), got {resolution!r}") from None
+    if not (8 <= n_u <= 1024 and 8 <= n_v <= 1024):
+        raise InputError(f"resolution must be 8 to 1024 samples per direction, got {n_u} x {n_v}")
+    return n_u, n_v
+
+
+def _frozen(array) -> np.ndarray:
+    array = np.array(array)
+    array.setflags(write=False)
+    return array
+
+
+def _refine(surface, objective, start, cell, *, levels: int = 7, samples: int = 9):
+    """Minimise ``objective(S(u, v))`` near ``start`` by zooming sample grids (vectorised).
+
+    Each level samples ``samples x samples`` parameters over the current half-width (first
+    one grid cell) and shrinks it fourfold round the best: seven levels reach 1/16000 of a
+    cell. Returns (uv, value, point).
+    """
+    best = np.array(start, dtype=np.float64)
+    best_point = surface.evaluate(best[0], best[1])
+    best_value = float(objective(best_point[None])[0])
+    half = np.asarray(cell, dtype=np.float64)
+    offsets = np.linspace(-1.0, 1.0, samples)
+    for _ in range(levels):
+        uu = np.clip(best[0] + half[0] * offsets, 0.0, 1.0)
+        vv = np.clip(best[1] + half[1] * offsets, 0.0, 1.0)
+        grid_u, grid_v = (g.ravel() for g in np.meshgrid(uu, vv, indexing="ij"))
+        candidates = surface.evaluate(grid_u, grid_v)
+        values = objective(candidates)
+        k = int(np.argmin(values))
+        if values[k] < best_value:
+            best, best_value, best_point = np.array([grid_u[k], grid_v[k]]), float(values[k]), candidates[k]
+        half = half * 2.0 / (samples - 1)
+    return best, best_value, np.asarray(best_point, dtype=np.float64)
+
+
+def _place_crossings(surface, flat: np.ndarray, axes, cell, contacts) -> tuple[Crossing, ...]:
+    """Each contact at the patch point nearest its centre (a KD-tree, then refined)."""
+    if not contacts:
+        return ()
+    u, v = axes
+    tree = cKDTree(flat)
+    placed = []
+    for contact in contacts:
+        centre = np.asarray(contact.centre_mm, dtype=np.float64)
+        _, k = tree.query(centre)
+        i, j = divmod(int(k), len(v))
+
+        def offset(samples, centre=centre):
+            return np.linalg.norm(samples - centre, axis=1)
+
+        uv, distance, _ = _refine(surface, offset, (u[i], v[j]), cell)
+        on_border = bool(np.min([uv[0], 1.0 - uv[0], uv[1], 1.0 - uv[1]]) <= 1e-9)
+        placed.append(
+            Crossing(
+                vessel=str(contact.vessel),
+                index=int(contact.index),
+                calibre_mm=float(contact.calibre_mm),
+                area_mm2=float(contact.area_mm2),
+                centre_mm=_frozen(centre),
+                uv=_frozen(uv),
+                offset_mm=float(distance),
+                on_skirt=on_border and distance > _SKIRT_OFFSET_MM,
+            )
+        )
+    return tuple(placed)
+
+
+def _zero_lines(values: np.ndarray, u: np.ndarray, v: np.ndarray) -> list[np.ndarray]:
+    """Polylines (k, 2) in (u, v) where the sampled values cross 0 (marching squares)."""
+    image = vtk.vtkImageData()
+    image.SetDimensions(len(u), len(v), 1)
+    image.SetSpacing(u[1] - u[0], v[1] - v[0], 1.0)
+    # VTK's point index is i + j * n_u: u varies fastest.
+    scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(values.T).ravel(), deep=True)
+    image.GetPointData().SetScalars(scalars)
+    contour = vtk.vtkContourFilter()
+    contour.SetInputData(image)
+    contour.SetValue(0, 0.0)
+    stripper = vtk.vtkStripper()
+    stripper.SetInputConnection(contour.GetOutputPort())
+    stripper.JoinContiguousSegmentsOn()
+    stripper.Update()
+    output = stripper.GetOutput()
+    if output.GetNumberOfPoints() == 0:
+        return []
+    coordinates = points_of(output)[:, :2]
+    lines = output.GetLines()
+    offsets = numpy_support.vtk_to_numpy(lines.GetOffsetsArray()).astype(np.int64)
+    connectivity = numpy_support.vtk_to_numpy(lines.GetConnectivityArray()).astype(np.int64)
+    return [coordinates[connectivity[a:b]] for a, b in zip(offsets[:-1], offsets[1:]) if b - a >= 2]
+
+
+def sample(values: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of a ``(n_u, n_v)`` map at parameters ``u``, ``v`` (arrays)."""
+    n_u, n_v = values.shape
+    coordinates = np.stack([np.asarray(u) * (n_u - 1), np.asarray(v) * (n_v - 1)])
+    return ndimage.map_coordinates(values, coordinates, order=1, mode="nearest")
+
+
+# ---- drawing (numpy rasters; text by VTK's FreeType renderer, which needs no OpenGL) ----
+
+_TITLES = {"tumour": "nearest tumour", "portal": "portal vein", "hepatic": "hepatic veins"}
+_BLACK, _WHITE, _GREY = np.array([0, 0, 0]), np.array([255, 255, 255]), np.array([120, 120, 120])
+
+
+def _band_colours(threshold_mm: float, uncertainty_mm: float) -> np.ndarray:
+    """(4, 3) uint8: inside, below the threshold, in the band, above (the margin map's)."""
+    colours = margin_colours(threshold_mm, uncertainty_mm)
+    return np.array([[round(255 * c) for c in colours[b]] for b in ("inside", "below", "band", "above")], np.uint8)
+
+
+def _bands(values: np.ndarray, threshold_mm: float, uncertainty_mm: float) -> np.ndarray:
+    return (values >= 0).astype(np.int64) + (values >= threshold_mm) + (values >= threshold_mm + uncertainty_mm)
+
+
+def _map_image(rg: Resectogram, quantity: str, size: int) -> np.ndarray:
+    t = np.linspace(0.0, 1.0, size)
+    uu, vv = np.meshgrid(t, t[::-1])  # row 0 is v = 1
+    values = rg.tumour_mm if quantity == "tumour" else rg.vessel_mm[quantity]
+    shown = sample(values, uu.ravel(), vv.ravel()).reshape(size, size)
+    liver = sample(rg.liver_mm, uu.ravel(), vv.ravel()).reshape(size, size)
+    rgb = _band_colours(rg.threshold_mm, rg.uncertainty_mm)[_bands(shown, rg.threshold_mm, rg.uncertainty_mm)]
+    rgb = rgb.astype(np.float64)
+    outside = liver > 0
+    rgb[outside] = 0.3 * rgb[outside] + 0.7 * 255.0
+    edge = np.zeros((size, size), bool)
+    across = outside[:, 1:] != outside[:, :-1]
+    down = outside[1:, :] != outside[:-1, :]
+    edge[:, 1:] |= across
+    edge[:, :-1] |= across
+    edge[1:, :] |= down
+    edge[:-1, :] |= down
+    rgb[edge] = 0.0
+    image = rgb.round().astype(np.uint8)
+
+    def pixel(uv):
+        return float(uv[0]) * (size - 1), (1.0 - float(uv[1])) * (size - 1)
+
+    if quantity == "tumour":
+        x, y = pixel(rg.min_uv)
+        _cross(image, x, y, max(5, size // 40))
+        _paste(image, _label(f"{rg.min_margin_mm:.1f} mm", 12), x + 10, y - 22)
+    else:
+        for crossing in (c for c in rg.crossings if c.vessel == quantity):
+            x, y = pixel(crossing.uv)
+            _ring(image, x, y, max(5, size // 40))
+            _paste(image, _label(f"{crossing.calibre_mm:.1f}", 11), x + 11, y - 7)
+    return image
+
+
+def _ring(image: np.ndarray, x: float, y: float, radius: float) -> None:
+    _stamp(image, x, y, radius + 3, lambda dx, dy: np.abs(np.hypot(dx, dy) - radius))
+
+
+def _cross(image: np.ndarray, x: float, y: float, radius: float) -> None:
+    def distance(dx, dy):
+        along = np.minimum(np.abs(dx - dy), np.abs(dx + dy)) / np.sqrt(2.0)
+        return np.where(np.maximum(np.abs(dx), np.abs(dy)) <= radius, along, np.inf)
+
+    _stamp(image, x, y, radius + 3, distance)
+
+
+def _stamp(image: np.ndarray, x: float, y: float, reach: float, distance) -> None:
+    """Draw a black shape with a white halo: pixels within 1.1 px (2.3 px) of a curve."""
+    h, w = image.shape[:2]
+    rows = np.arange(max(0, int(y - reach)), min(h, int(y + reach) + 2))
+    cols = np.arange(max(0, int(x - reach)), min(w, int(x + reach) + 2))
+    if not len(rows) or not len(cols):
+        return
+    d = distance(cols[None, :] - x, rows[:, None] - y)
+    block = image[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    block[d <= 2.3] = _WHITE
+    block[d <= 1.1] = _BLACK
+
+
+def _text(string: str, size_px: int, rgb=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(h, w, 4) float RGBA (alpha in [0, 1]) of a line of text, top row first."""
+    prop = vtk.vtkTextProperty()
+    prop.SetFontSize(int(size_px))
+    prop.SetColor(*rgb)
+    prop.SetFontFamilyToArial()
+    renderer = vtk.vtkTextRenderer()
+    image = vtk.vtkImageData()
+    extent = [0, 0]
+    if not renderer.RenderString(prop, string, image, extent, 72):
+        return np.zeros((1, 1, 4))
+    nx, ny, _ = image.GetDimensions()
+    pixels = numpy_support.vtk_to_numpy(image.GetPointData().GetScalars()).reshape(ny, nx, -1)
+    pixels = pixels[: max(extent[1], 1), : max(extent[0], 1)][::-1].astype(np.float64)
+    pixels[..., 3] /= 255.0
+    return pixels
+
+
+def _label(string: str, size_px: int) -> np.ndarray:
+    """Text on a translucent white box, legible over any colour of the map."""
+    text = _text(string, size_px)
+    box = np.zeros((text.shape[0] + 2, text.shape[1] + 4, 4))
+    box[..., :3], box[..., 3] = 255.0, 0.75
+    inner = box[1:-1, 2:-2]
+    alpha = text[..., 3:4]
+    inner[..., :3] = inner[..., :3] * (1 - alpha) + text[..., :3] * alpha
+    inner[..., 3] = np.maximum(inner[..., 3], text[..., 3])
+    return box
+
+
+def _paste(canvas: np.ndarray, rgba: np.ndarray, x: float, y: float) -> None:
+    """Alpha-blend ``rgba`` onto the canvas with its top-left corner at (x, y), clipped."""
+    h, w = canvas.shape[:2]
+    x0, y0 = int(round(x)), int(round(y))
+    x0, y0 = min(max(x0, 0), max(w - rgba.shape[1], 0)), min(max(y0, 0), max(h - rgba.shape[0], 0))
+    block = canvas[y0 : y0 + rgba.shape[0], x0 : x0 + rgba.shape[1]]
+    part = rgba[: block.shape[0], : block.shape[1]]
+    alpha = part[..., 3:4]
+    block[...] = np.round(block * (1.0 - alpha) + part[..., :3] * alpha).astype(np.uint8)
+
+
+def _figure_png(rg: Resectogram, panel: int) -> bytes:
+    quantities = ["tumour", *rg.vessel_mm]
+    gap, left, top = 24, 22, 26
+    legend_top = top + panel + 24
+    width = max(left + len(quantities) * (panel + gap), 700)  # the legend's width
+    height = legend_top + 58
+    canvas = np.full((height, width, 3), 255, np.uint8)
+    for k, quantity in enumerate(quantities):
+        x = left + k * (panel + gap)
+        canvas[top - 1 : top + panel + 1, x - 1 : x + panel + 1] = _GREY
+        canvas[top : top + panel, x : x + panel] = _map_image(rg, quantity, panel)
+        _paste(canvas, _text(_TITLES.get(quantity, quantity), 14), x, 4)
+        _paste(canvas, _text("u", 12), x + panel // 2, top + panel + 3)
+        _paste(canvas, _text("v", 12), x - 14, top + panel // 2 - 6)
+    threshold, band = rg.threshold_mm, rg.threshold_mm + rg.uncertainty_mm
+    labels = ("inside (< 0 mm)", f"0 to {threshold:g} mm", f"{threshold:g} to {band:g} mm", f"{band:g} mm or more")
+    x = left
+    for colour, label in zip(_band_colours(rg.threshold_mm, rg.uncertainty_mm), labels):
+        canvas[legend_top - 1 : legend_top + 15, x - 1 : x + 29] = _GREY
+        canvas[legend_top : legend_top + 14, x : x + 28] = colour
+        text = _text(label, 12)
+        _paste(canvas, text, x + 34, legend_top)
+        x += 34 + text.shape[1] + 22
+    row = legend_top + 30
+    _ring(canvas, left + 8, row + 7, 6)
+    _paste(canvas, _text("vessel crossing (calibre, mm)", 12), left + 20, row)
+    _cross(canvas, left + 238, row + 7, 6)
+    _paste(canvas, _text("smallest margin", 12), left + 250, row)
+    canvas[row + 6 : row + 9, left + 380 : left + 404] = _BLACK
+    _paste(canvas, _text("edge of the liver (pale: outside it)", 12), left + 410, row)
+    return png_bytes(canvas)
+
+
+def png_bytes(rgb: np.ndarray) -> bytes:
+    """PNG of an (h, w, 3) uint8 image whose row 0 is the top."""
+    h, w = rgb.shape[:2]
+    image = vtk.vtkImageData()
+    image.SetDimensions(w, h, 1)
+    scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(rgb[::-1]).reshape(-1, 3), deep=True)
+    image.GetPointData().SetScalars(scalars)
+    writer = vtk.vtkPNGWriter()
+    writer.SetInputData(image)
+    writer.WriteToMemoryOn()
+    writer.Write()
+    return numpy_support.vtk_to_numpy(writer.GetResult()).tobytes()
+
+
+class _CallableModule(types.ModuleType):
+    """``lp.resectogram(plan, case)`` is :func:`resectogram`; the module stays a module."""
+
+    def __call__(self, *args, **kwargs):
+        return resectogram(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
