@@ -505,7 +505,10 @@ class LiverResectionPlanningLogic(ScriptedLoadableModuleLogic):
         return self._planLogic(parameters).export_report(self._planNodes(parameters), folder)
 
     def restorePlans(self):
-        return self.sceneLogic.plans_in_scene()
+        """The plans of a loaded scene, their edits observed again (resections tables included)."""
+        plans = self.sceneLogic.plans_in_scene()
+        self.resections.restore(plans)
+        return plans
 
     def planSummary(self, parameters):
         """The results table node and a status line (warnings) of the selected plan."""

@@ -221,6 +221,15 @@ class ResectionTableLogic:
             surface_display.SetOpacity(1.0 if number == index else 0.6)
             self._observe(plan_node, node, live=number == index)
 
+    def restore(self, plans) -> None:
+        """Observe again the resections of the plans of a loaded scene (the PlanNodes of
+        ``scene_logic.plans_in_scene()``): the selected resection of each plan with a
+        resections table is live again, as it was when the scene was saved."""
+        for plan_nodes in plans:
+            plan_node = _plan_node(plan_nodes)
+            if is_multi(plan_node) and self.count(plan_node):
+                self.select(plan_node, min(self.selected(plan_node), self.count(plan_node) - 1))
+
     # ------------------------------------------------------------------ state
     def resection_nodes(self, plan_nodes) -> list:
         plan_node = _plan_node(plan_nodes)

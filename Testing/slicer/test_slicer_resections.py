@@ -253,3 +253,39 @@ def test_two_resections_on_the_real_case_in_the_scene(scene, case_a):
         line = plan_node.GetNthNodeReference("smallestMargin", index)
         assert _line_length(line) == pytest.approx(min(got.resection_volumes[index]["margins_mm"]), abs=1.0)
     table.stop_observing()
+
+
+def test_a_saved_scene_observes_its_resections_again(scene, ball, tmp_path):
+    logic = ResectionPlanningSceneLogic(scene)
+    table = ResectionTableLogic(logic)
+    plan_nodes = table.create(logic.add_case(ball, name="Ball"), **OPTIONS)
+    for spec, tumour in zip(SPECS, (0, 1)):
+        table.add_resection(plan_nodes, reference_line=_line(scene, spec), tumours=[tumour], name=spec["name"])
+    table.select(plan_nodes, 0)
+    saved = table.plan_of(plan_nodes)
+    logic.save_scene(tmp_path / "resections.mrml")
+    table.stop_observing()
+    logic.stop_observing()
+
+    reopened = slicer.vtkMRMLScene()
+    adapters.ensure_scene_support(reopened)
+    reopened.SetURL(str(tmp_path / "resections.mrml"))
+    assert reopened.Connect()
+    restored_logic = ResectionPlanningSceneLogic(reopened)
+    restored_table = ResectionTableLogic(restored_logic)
+    (restored,) = restored_logic.plans_in_scene()
+    restored_table.restore([restored])
+    assert restored_table.selected(restored) == 0
+    assert_same_numbers(restored_table.plan_of(restored), saved)
+
+    # A drag of the selected resection's net in the reopened scene re-evaluates the plan,
+    # as it did before saving; the locked one is not observed.
+    moved = saved.resections[0].surface.control_points[1, 1] + np.array([6.0, 0.0, 0.0])
+    restored_table.move_control_point(restored, 0, 1, 1, moved)
+    assert restored_table.evaluations == 1
+    want = saved.with_control_point(1, 1, moved, resection=0).reevaluate(restored_logic.case_of(restored.plan_node))
+    assert_same_numbers(restored_table.plan_of(restored), want)
+    restored_table.move_control_point(restored, 1, 1, 1, saved.resections[1].surface.control_points[1, 1] + 3.0)
+    assert restored_table.evaluations == 1
+    restored_table.stop_observing()
+    restored_logic.stop_observing()
