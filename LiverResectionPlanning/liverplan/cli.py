@@ -227,7 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     reevaluate = command("reevaluate", "re-run mesh, volumetry and margins of a saved (edited) plan")
     reevaluate.add_argument("plan_file", type=Path)
     reevaluate.add_argument("--case", type=Path, required=True, help="the case folder the plan was made on")
-    reevaluate.add_argument("--mesh-frame", choices=("lps", "ras"), default="lps")
+    reevaluate.add_argument("--mesh-frame", choices=("lps", "ras"), default=None,
+                            help="frame of the case's mesh files (default: case.json's, else lps)")
     reevaluate.add_argument("--no-report", action="store_true")
     reevaluate.add_argument("--no-render", action="store_true")
     _add_resection_edits(reevaluate)
@@ -482,7 +483,6 @@ def _run_info(args) -> int:
 
 
 def _run_reevaluate(args) -> int:
-    from .cases.io import case_from_ras
     from .cases.layouts import read_case
     from .planning.plan import ResectionPlan
 
@@ -492,9 +492,7 @@ def _run_reevaluate(args) -> int:
 
     check_plan_sizes(grid=plan.parameters.grid, mesh_resolution=plan.parameters.mesh_resolution,
                      contour_points=plan.parameters.contour_points, n_control=plan.parameters.n_control)
-    case = read_case(args.case)
-    if args.mesh_frame == "ras":
-        case = case_from_ras(case)
+    case = read_case(args.case, frame=args.mesh_frame)
     plan = _edited(plan, case, args)
     plan = plan.reevaluate(case, progress=ProgressPrinter(quiet=args.quiet, label=case.name))
     _print_summary(_finish(plan, case, args, report=not args.no_report, render=not args.no_render), args)

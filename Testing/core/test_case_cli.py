@@ -127,3 +127,29 @@ def write_masks(folder, case, array):
         image.CopyInformation(case.liver_label)
         io.write_image(image, folder / name)
     return sector
+
+
+def test_reevaluate_reads_a_ras_case_once(tmp_path, capsys):
+    """A case whose case.json says RAS is converted once, whether or not --mesh-frame ras
+    is also given (both say the same thing), and re-evaluates to the plan's own numbers."""
+    from liverplan import geometry, layouts
+
+    case = phantom.ellipsoid_case((40, 32, 28), (((14.0, -6.0, 5.0), 7.0),), center_mm=(30, -20, 10),
+                                  spacing_mm=1.5, resolution=64, vessels=False)
+    folder = tmp_path / "ras-case"
+    folder.mkdir()
+    io.write_mesh(geometry.flip_frame(case.liver), folder / "liver.vtk")
+    io.write_mesh(geometry.flip_frame(case.tumours[0]), folder / "tumour.vtk")
+    manifest = layouts.infer_manifest(folder).to_dict() | {"frame": "RAS"}
+    (folder / "case.json").write_text(json.dumps(manifest))
+    points = ["--pi", "30,-22,10", "--pe", "80,-26,14"]  # LPS, as the plan's options say
+    assert main(["plan", str(folder), *points, "--out", str(tmp_path / "p"), "--no-report", "--quiet", "--json"]) == EXIT_OK
+    planned = json.loads(capsys.readouterr().out)["volumes"]
+    for frame in ([], ["--mesh-frame", "ras"]):
+        out = tmp_path / f"r{len(frame)}"
+        code = main(["reevaluate", str(tmp_path / "p" / "plan.json"), "--case", str(folder), *frame,
+                     "--out", str(out), "--no-report", "--quiet", "--json"])
+        assert code == EXIT_OK, capsys.readouterr().err
+        again = json.loads(capsys.readouterr().out)["volumes"]
+        assert again["resected_ml"] == pytest.approx(planned["resected_ml"], rel=1e-9)
+        assert again["total_ml"] == pytest.approx(planned["total_ml"], rel=1e-9)

@@ -42,7 +42,6 @@ __all__ = [
     "write_text",
     "sha256_of",
     "segment_names",
-    "case_from_ras",
     "read_markups",
     "case_info",
 ]
@@ -295,23 +294,6 @@ def segment_names(image: sitk.Image) -> dict[str, int]:
         value = int(image.GetMetaData(value_key)) if image.HasMetaDataKey(value_key) else int(index) + 1
         names[image.GetMetaData(key)] = value
     return names
-
-
-def case_from_ras(case: Case) -> Case:
-    """The case with its meshes' coordinates converted from RAS to LPS (``--mesh-frame ras``).
-
-    Label images keep their own (LPS) physical space and are not touched.
-    """
-    from dataclasses import replace
-
-    from ..kernels.geometry import flip_frame
-
-    return replace(
-        case,
-        liver=flip_frame(case.liver),
-        tumours=[flip_frame(t) for t in case.tumours],
-        vessels={k: flip_frame(v) for k, v in case.vessels.items()},
-    )
 
 
 def read_markups(path) -> np.ndarray:
