@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -503,47 +503,30 @@ def _evaluate(
 def plan_placed(
     case: Case,
     *,
-    method: str = "sphere",
     p_internal=None,
     p_external=None,
     control_points=None,
-    view_up: Sequence[float] = (0.0, 0.0, 1.0),
-    view_direction: Sequence[float] = (0.0, 1.0, 0.0),
-    contour_mode: str = "cut",
-    band_thickness_mm: float | None = None,
-    contour_points: int = 100,
-    power: float = 0.9999,
-    grid: tuple[int, int] = (50, 50),
-    conform_to_sphere: bool = True,
-    surface: str = "bezier",
-    degree: tuple[int, int] = (3, 3),
-    n_control: tuple[int, int] | None = None,
-    mesh_resolution: tuple[int, int] = (200, 200),
-    extension_mm: float = 15.0,
-    spacing_mm: float | None = None,
-    margin_threshold_mm: float = 10.0,
     progress: Progress | None = None,
     name: str = "",
     evaluate: bool = True,
+    **parameters,
 ) -> ResectionPlan:
     """One resection placed by its reference points or drawn curve (METHOD.md 1-6).
 
     :func:`liverplan.planning.planner.plan_resection` without its automatic placement and
     several resections: a sphere without reference points is placed by the paper's rule
-    (METHOD.md 1a). The parameters, result and errors are those of ``plan_resection``.
+    (METHOD.md 1a). ``parameters`` are the fields of :class:`PlanParameters`; the other
+    arguments, the result and the errors are those of ``plan_resection``.
     """
     from ..kernels import efa as fourier
     from ..stages import contour as contours
     from ..stages.filling import Sphere, fill_contour
 
-    parameters = PlanParameters(
-        method=method, contour_mode=contour_mode, band_thickness_mm=band_thickness_mm,
-        view_up=tuple(view_up), view_direction=tuple(view_direction), contour_points=contour_points,
-        power=power, grid=tuple(grid), conform_to_sphere=conform_to_sphere, surface=surface,
-        degree=tuple(degree), n_control=tuple(n_control) if n_control else None,
-        mesh_resolution=tuple(mesh_resolution), extension_mm=extension_mm, spacing_mm=spacing_mm,
-        margin_threshold_mm=margin_threshold_mm,
-    )
+    unknown = sorted(set(parameters) - set(PlanParameters.__dataclass_fields__))
+    if unknown:
+        raise InputError(f"unknown plan parameters: {', '.join(unknown)}")
+    parameters = PlanParameters(**parameters)
+    method = parameters.method
     tumour_point = _tumour_point(case)
     timer = _StageTimer(progress)
     warnings: list[str] = []
@@ -569,7 +552,7 @@ def plan_placed(
                 )
         loop = timer.run(
             "contour", 0.1, contours.spherical_contour, case.liver, p_internal, p_external,
-            mode=contour_mode, thickness_mm=band_thickness_mm, near=tumour_point,
+            mode=parameters.contour_mode, thickness_mm=parameters.band_thickness_mm, near=tumour_point,
         )
         if parameters.conform_to_sphere:
             sphere = Sphere(tuple(loop.sphere_center), float(loop.sphere_radius_mm))
@@ -581,7 +564,7 @@ def plan_placed(
         p_internal = p_external = None
     if getattr(loop, "other_loops", None):
         warnings.append(f"the sphere also cuts the liver in {len(loop.other_loops)} other loop(s); the main one is used")
-    fourier_fit = timer.run("efa", 0.05, fourier.fit, loop.points, power=power)
+    fourier_fit = timer.run("efa", 0.05, fourier.fit, loop.points, power=parameters.power)
     smooth = fourier_fit.resample(parameters.contour_points)
     filled = timer.run("filling", 0.05, fill_contour, smooth, shape=parameters.grid, conform=sphere)
     fitted = timer.run("fit", 0.05, _fit_surface, filled, parameters)

@@ -97,14 +97,14 @@ def plan_resection(
     InvalidPlanError
         The surface does not separate the liver (ResectionLeakError).
     """
+    common = dict(
+        view_up=view_up, view_direction=view_direction, contour_mode=contour_mode,
+        band_thickness_mm=band_thickness_mm, contour_points=contour_points, power=power, grid=grid,
+        conform_to_sphere=conform_to_sphere, surface=surface, degree=degree, n_control=n_control,
+        mesh_resolution=mesh_resolution, extension_mm=extension_mm, spacing_mm=spacing_mm,
+        margin_threshold_mm=margin_threshold_mm,
+    )
     if resections is not None or tumours is not None:
-        common = dict(
-            view_up=view_up, view_direction=view_direction, contour_mode=contour_mode,
-            band_thickness_mm=band_thickness_mm, contour_points=contour_points, power=power, grid=grid,
-            conform_to_sphere=conform_to_sphere, surface=surface, degree=degree, n_control=n_control,
-            mesh_resolution=mesh_resolution, extension_mm=extension_mm, spacing_mm=spacing_mm,
-            margin_threshold_mm=margin_threshold_mm,
-        )
         if resections is None:
             automatic_points = method == "sphere" and p_internal is None and p_external is None
             resections = [dict(
@@ -118,25 +118,13 @@ def plan_resection(
     if placement not in ("auto", "paper"):
         raise InputError(f"placement must be 'auto' or 'paper', got {placement!r}")
     if method == "sphere" and p_internal is None and placement == "auto":
-        parameters = PlanParameters(
-            method=method, contour_mode=contour_mode, band_thickness_mm=band_thickness_mm,
-            view_up=tuple(view_up), view_direction=tuple(view_direction), contour_points=contour_points,
-            power=power, grid=tuple(grid), conform_to_sphere=conform_to_sphere, surface=surface,
-            degree=tuple(degree), n_control=tuple(n_control) if n_control else None,
-            mesh_resolution=tuple(mesh_resolution), extension_mm=extension_mm, spacing_mm=spacing_mm,
-            margin_threshold_mm=margin_threshold_mm,
-        )
-        options = {k: v for k, v in parameters.to_dict().items() if k not in ("method", "view_up", "view_direction")}
+        checked = PlanParameters(method=method, **common).to_dict()  # bad values refused here, by name
+        options = {k: v for k, v in checked.items() if k not in ("method", "view_up", "view_direction")}
         return plan_from_proposals(case, options, progress=progress)
     return plan_placed(
         case, method=method, p_internal=p_internal, p_external=p_external, control_points=control_points,
-        view_up=view_up, view_direction=view_direction, contour_mode=contour_mode,
-        band_thickness_mm=band_thickness_mm, contour_points=contour_points, power=power, grid=grid,
-        conform_to_sphere=conform_to_sphere, surface=surface, degree=degree, n_control=n_control,
-        mesh_resolution=mesh_resolution, extension_mm=extension_mm, spacing_mm=spacing_mm,
-        margin_threshold_mm=margin_threshold_mm, progress=progress, name=name, evaluate=evaluate,
+        progress=progress, name=name, evaluate=evaluate, **common,
     )
-
 
 def _automatic_resection(case: Case, keywords: dict, *, whole: Case | None = None, tumours=None) -> ResectionPlan:
     """The surface of an "auto" resection: the automatic proposal for its tumours.
