@@ -301,13 +301,19 @@ def _resected_side(
 
         # A smoothed two-sided indicator: surface points lie up to a voxel outside the
         # parenchyma, where both masks are zero; the blur reaches them with the right sign.
-        inside = sitk.GetArrayViewFromImage(resected) > 0
-        outside = sitk.GetArrayViewFromImage(remnant) > 0
-        field = ndimage.gaussian_filter(inside.astype(np.float32), 1.0) - ndimage.gaussian_filter(
-            outside.astype(np.float32), 1.0
-        )
-        index = physical_to_index(resected, points)
-        return ndimage.map_coordinates(field, index[:, ::-1].T, order=1, mode="nearest")
+        # The blur is linear (one pass over inside - outside) and reaches 4 voxels
+        # (truncate 4 x sigma 1): only the box of the points, grown by that reach, is
+        # blurred; the values at the points are those of the whole image's blur.
+        zyx = physical_to_index(resected, points)[:, ::-1]
+        shape = np.array(sitk.GetArrayViewFromImage(resected).shape)
+        reach = 5
+        low = np.clip(np.floor(zyx.min(axis=0)).astype(np.int64) - reach, 0, shape)
+        high = np.clip(np.ceil(zyx.max(axis=0)).astype(np.int64) + reach + 1, low, shape)
+        box = tuple(slice(a, b) for a, b in zip(low, high))
+        inside = sitk.GetArrayViewFromImage(resected)[box] > 0
+        outside = sitk.GetArrayViewFromImage(remnant)[box] > 0
+        field = ndimage.gaussian_filter(inside.astype(np.float32) - outside.astype(np.float32), 1.0, truncate=4.0)
+        return ndimage.map_coordinates(field, (zyx - low).T, order=1, mode="nearest")
     if surface is None or not case.tumours:
         return None
     distance = vtk.vtkImplicitPolyDataDistance()
@@ -553,6 +559,7 @@ def _png_bytes(window: vtk.vtkRenderWindow) -> bytes:
     grab.SetInput(window)
     grab.SetInputBufferTypeToRGB()
     grab.ReadFrontBufferOff()
+    grab.ShouldRerenderOff()  # the caller has just rendered: read those pixels, do not draw again
     grab.Update()
     writer = vtk.vtkPNGWriter()
     writer.SetInputData(grab.GetOutput())
