@@ -290,7 +290,10 @@ def _sample(mesh, *, step_mm: float = 2.0, count: int = 1500) -> np.ndarray:
     points, triangles = points_of(mesh), triangles_of(mesh)
     if len(triangles) == 0:
         return points
-    edges = np.unique(np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    pairs = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64), axis=1)
+    # One integer per edge: a 1-D unique (rows in the same order as a unique of the pairs).
+    keys = np.unique(pairs[:, 0] * np.int64(len(points)) + pairs[:, 1])
+    edges = np.stack([keys // len(points), keys % len(points)], axis=1)
     start, end = points[edges[:, 0]], points[edges[:, 1]]
     pieces = np.minimum(np.ceil(np.linalg.norm(end - start, axis=1) / step_mm).astype(np.int64), 1000)
     pieces = np.maximum(pieces, 1)

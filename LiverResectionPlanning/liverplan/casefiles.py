@@ -103,8 +103,7 @@ class _Reader:
         """Structure -> [(label value, boolean mask)] of one label image entry."""
         path = self.manifest.path_of(entry)
         _, array = self.image(entry)
-        present = np.unique(array)
-        present = [int(v) for v in present if v != 0]
+        present = [int(v) for v in _values_present(array) if v != 0]
         if entry.role == "segment":
             return {f"S{entry.segment}": [(entry.segment, array != 0)]}
         if entry.role == "labels" or entry.labels is not None:
@@ -134,6 +133,24 @@ class _Reader:
         return {entry.role: [(present[0], array != 0)] if present else []}
 
 
+def _values_present(array: np.ndarray) -> np.ndarray:
+    """The distinct values of a label array, ascending, without sorting the whole image
+    (integers of a small range are marked in a table, a slab of slices at a time)."""
+    if array.size == 0 or array.dtype.kind not in "uib":
+        return np.unique(array)
+    low, high = int(array.min()), int(array.max())
+    if high - low <= 1:  # both are there: a mask
+        return np.unique(np.array([low, high], dtype=array.dtype))
+    if high - low > 65535:
+        return np.unique(array)
+    seen = np.zeros(high - low + 1, bool)
+    slab = max(1, (1 << 24) // max(1, array[0].size))
+    for start in range(0, len(array), slab):
+        part = array[start:start + slab]
+        seen[part if low == 0 else part.astype(np.int64) - low] = True
+    return (np.flatnonzero(seen) + low).astype(array.dtype)
+
+
 def _read_series(folder: Path) -> sitk.Image:
     """A folder of DICOM slices (one series) as a 3D image, slices sorted by position (GDCM)."""
     reader = sitk.ImageSeriesReader()
@@ -155,13 +172,19 @@ def _components(mask: np.ndarray, image: sitk.Image, min_mm3: float) -> list[tup
     """(volume mm3, centroid mm, (box, mask in the box)) of each 26-connected part of a tumour mask."""
     from scipy import ndimage
 
-    components, count = ndimage.label(mask, structure=np.ones((3, 3, 3), bool))
+    # Labelled within the mask's box (a tumour is a small part of a CT's grid); the boxes
+    # returned are in the whole image.
+    outer = _bounding_box(mask)
+    if outer is None:
+        return []
+    components, count = ndimage.label(mask[outer], structure=np.ones((3, 3, 3), bool))
     if count == 0:
         return []
     voxel_mm3 = float(np.prod(image.GetSpacing()))
     result = []
-    for label, box in enumerate(ndimage.find_objects(components), start=1):
-        inside = components[box] == label
+    for label, inner in enumerate(ndimage.find_objects(components), start=1):
+        inside = components[inner] == label
+        box = tuple(slice(o.start + i.start, o.start + i.stop) for o, i in zip(outer, inner))
         volume = np.count_nonzero(inside) * voxel_mm3
         if volume >= min_mm3:
             zyx = np.argwhere(inside) + [b.start for b in box]
@@ -259,13 +282,14 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
         if label is not None:
             _check_agreement(liver, label, path, reference_path)
     elif label is not None:
+        # The label holds only the liver and its tumours: its box is theirs.
         liver = _label_mesh(label, [LIVER_VALUE, *range(FIRST_TUMOUR_VALUE, FIRST_TUMOUR_VALUE + len(tumours))],
-                            reference_path)
+                            reference_path, box=_bounding_box(array))
     else:
         raise InputError(f"{manifest.folder}: no liver (mesh, mask or label) in the case")
     voxels = label if label is not None else tumour_label
     tumour_meshes = [
-        t[2] if not isinstance(t[2], tuple) else _label_mesh(voxels, FIRST_TUMOUR_VALUE + i, reference_path)
+        t[2] if not isinstance(t[2], tuple) else _label_mesh(voxels, FIRST_TUMOUR_VALUE + i, reference_path, box=t[2][0])
         for i, t in enumerate(tumours)
     ]
     vessels = {}
@@ -283,7 +307,7 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
             continue
         vessel = sitk.GetImageFromArray(union.astype(np.uint8))
         vessel.CopyInformation(reference)
-        vessels[role] = _label_mesh(vessel, 1, found[0][0])
+        vessels[role] = _label_mesh(vessel, 1, found[0][0], box=_bounding_box(union))
     case = Case(name or Path(manifest.folder).name, liver, tumour_meshes, vessels, liver_label=label, sources=sources,
                 segments=segments, warnings=tuple(warnings))
     # Every case read from files is oriented and checked here, the one door they all pass.
@@ -324,9 +348,90 @@ def _check_agreement(mesh: vtk.vtkPolyData, label: sitk.Image, mesh_path, label_
         )
 
 
-def _label_mesh(image: sitk.Image, values, path) -> vtk.vtkPolyData:
+#: A label surface estimated above this many triangles is made on a coarser grid (a CT's
+#: 0.75 mm liver gives about 560,000; liver-case-a's own liver mesh has 20,000).
+MAX_LABEL_TRIANGLES = 300_000
+#: The coarser grid's voxel edge (mm): blocks of whole voxels, about this long per axis.
+COARSE_VOXEL_MM = 2.0
+#: The coarse surface is kept only if its volume is within this fraction of the voxels'.
+COARSE_VOLUME_TOLERANCE = 0.01
+
+
+def _bounding_box(mask: np.ndarray) -> tuple[slice, ...] | None:
+    """The (z, y, x) slices of a mask's non-zero voxels, grown by one voxel; None when empty."""
+    z = np.flatnonzero(mask.any(axis=(1, 2)))
+    if not len(z):
+        return None
+    plane = mask[z[0]:z[-1] + 1].any(axis=0)  # the other axes from the used slices only
+    used = [z, np.flatnonzero(plane.any(axis=1)), np.flatnonzero(plane.any(axis=0))]
+    return tuple(slice(max(int(u[0]) - 1, 0), min(int(u[-1]) + 2, n)) for u, n in zip(used, mask.shape))
+
+
+def _cropped(image: sitk.Image, box) -> sitk.Image:
+    """The part of an image in (z, y, x) slices, at its own place in physical space."""
+    z, y, x = box
+    return image[x.start:x.stop, y.start:y.stop, z.start:z.stop]
+
+
+def _coarse_label(mask: np.ndarray, image: sitk.Image, factors: np.ndarray) -> sitk.Image:
+    """The mask on blocks of ``factors`` (x, y, z) voxels: 1 where at least half a block is set."""
+    f = factors[::-1]  # z, y, x
+    padded = np.pad(mask, [(0, (-n) % k) for n, k in zip(mask.shape, f)])
+    blocks = padded.reshape(padded.shape[0] // f[0], f[0], padded.shape[1] // f[1], f[1], padded.shape[2] // f[2], f[2])
+    coarse = sitk.GetImageFromArray((blocks.mean(axis=(1, 3, 5), dtype=np.float32) >= 0.5).astype(np.uint8))
+    spacing = np.asarray(image.GetSpacing())
+    direction = np.asarray(image.GetDirection()).reshape(3, 3)
+    coarse.SetSpacing([float(v) for v in spacing * factors])
+    coarse.SetDirection(image.GetDirection())
+    # A block's centre is (factor - 1) / 2 voxels from its first voxel's.
+    coarse.SetOrigin([float(v) for v in np.asarray(image.GetOrigin()) + direction @ (spacing * (factors - 1) / 2.0)])
+    return coarse
+
+
+def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData:
+    """The surface of a label's voxels (:func:`surface_from_label`), made on the label's box.
+
+    ``box`` ((z, y, x) slices holding every voxel of ``values``) spares the scan of the whole
+    image. A surface that would have more than :data:`MAX_LABEL_TRIANGLES` triangles (fine
+    voxels of a large organ) is made on blocks of about :data:`COARSE_VOXEL_MM` instead, and
+    kept when its enclosed volume is within :data:`COARSE_VOLUME_TOLERANCE` of the voxels'
+    (else the fine surface is made): the same surface within about a voxel, several times
+    fewer triangles for every distance and render that follows.
+    """
+    from .geometry import enclosed_volume_mm3
+
+    values = np.atleast_1d(np.asarray(values))
+    array = sitk.GetArrayViewFromImage(image)
+    if box is None:
+        box = _bounding_box(np.isin(array, values))
+    else:
+        box = tuple(slice(max(b.start - 1, 0), min(b.stop + 1, n)) for b, n in zip(box, array.shape))
     try:
-        return surface_from_label(image, values)
+        if box is None:
+            return surface_from_label(image, values)  # refuses the empty label
+        part = _cropped(image, box)
+        mask = np.isin(array[box], values)
+        # Discrete flying edges puts about two triangles on each voxel face of the boundary.
+        faces = sum(int(np.count_nonzero(np.diff(mask, axis=axis))) for axis in range(3))
+        spacing = np.asarray(image.GetSpacing())
+        factors = np.maximum(1, np.round(COARSE_VOXEL_MM / spacing)).astype(np.int64)
+        if 2 * faces > MAX_LABEL_TRIANGLES and np.prod(factors) > 1:
+            # Blocks on the image's own grid (from voxel 0), whatever the box.
+            start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
+            aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
+            blocks = _coarse_label(np.isin(array[aligned], values), _cropped(image, aligned), factors)
+            voxels_mm3 = np.count_nonzero(mask) * float(np.prod(spacing))
+            if sitk.GetArrayViewFromImage(blocks).any():
+                coarse = surface_from_label(blocks, 1)
+                error = abs(enclosed_volume_mm3(coarse) - voxels_mm3) / voxels_mm3
+            else:
+                error = 1.0  # thinner than half a block everywhere
+            if error <= COARSE_VOLUME_TOLERANCE:
+                log.info("%s: surface made on %s voxel blocks (%d triangles, volume within %.2f %%)", path,
+                         "x".join(map(str, factors)), coarse.GetNumberOfPolys(), 100.0 * error)
+                return coarse
+            log.info("%s: the coarse surface's volume is %.2f %% off: the fine one is made", path, 100.0 * error)
+        return surface_from_label(part, values)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 
