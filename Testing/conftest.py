@@ -39,6 +39,25 @@ def case_a(case_a_dir):
     return read_case(case_a_dir)
 
 
+def pytest_configure(config):
+    """The OpenGL probe's answer goes to a folder of the test run's own, not the user's cache
+    (unless LIVERPLAN_CACHE_DIR says where); removed at the end."""
+    if not os.environ.get("LIVERPLAN_CACHE_DIR"):
+        import tempfile
+
+        config._liverplan_cache_dir = tempfile.mkdtemp(prefix="liverplan-test-cache-")
+        os.environ["LIVERPLAN_CACHE_DIR"] = config._liverplan_cache_dir
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_liverplan_cache_dir", None)
+    if folder:
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)
+        os.environ.pop("LIVERPLAN_CACHE_DIR", None)
+
+
 def pytest_sessionfinish(session, exitstatus):
     """End the process with pytest's status once it has reported, skipping finalisation.
 

@@ -6,7 +6,8 @@ subprocess, trying the window classes VTK offers (on Linux without a display: EG
 OSMesa), and caches the first that works; :mod:`liverplan.render` then uses that class.
 The probe costs 1.5-2.5 s, so a working class is also kept on disk (``opengl-probe.json`` in
 ``$LIVERPLAN_CACHE_DIR``, else ``$XDG_CACHE_HOME/liverplan``, else ``~/.cache/liverplan``),
-keyed by the VTK version, platform, Python and display, together with the OpenGL library
+keyed by the VTK version, platform, Python (its executable and version), display and the
+probe's own version, together with the OpenGL library
 files the probe loaded: when one of them changes or disappears the probe runs again.
 A failed probe is not kept (the next run, after installing a library, probes again).
 ``LIVERPLAN_OPENGL`` overrides it all: ``none`` (no renders), ``default``,
@@ -77,6 +78,8 @@ if lit > 0:
 """
 
 _backend_cache: dict[str, str | None] = {}
+#: Part of the disk cache's key: a change of the probe (what it checks) makes old answers stale.
+_PROBE_VERSION = "probe-2"
 
 
 def _candidates() -> list[str]:
@@ -130,7 +133,8 @@ def _cache_key() -> str:
     display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     parts = (
         vtk.vtkVersion.GetVTKVersion(), sys.platform, platform.machine(), sys.executable,
-        f"display={display}", os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", ""),
+        f"display={display}", os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", ""), platform.python_version(),
+        _PROBE_VERSION,
     )
     return "|".join(parts)
 
