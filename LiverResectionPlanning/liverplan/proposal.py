@@ -134,7 +134,8 @@ def _sub_case(case: Case, group: tuple, label: sitk.Image | None = None) -> Case
     keep = [case.tumours[i] for i in group]
     source = case.liver_label if label is None else label
     label = source
-    if label is not None:
+    # Every tumour kept, in order: the labels are the case's (no copy of the whole image).
+    if label is not None and tuple(group) != tuple(range(len(case.tumours))):
         array = sitk.GetArrayFromImage(label)
         values = [FIRST_TUMOUR_VALUE + i for i in group]
         other = (array >= FIRST_TUMOUR_VALUE) & ~np.isin(array, values)
