@@ -301,13 +301,17 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
         found = structures.get(role, [])
         if not found or role in vessels:
             continue
-        union = np.logical_or.reduce([m for _, _, m in found])
-        if not union.any():
+        union = found[0][2]
+        for _, _, mask in found[1:]:
+            union = union | mask
+        box = _bounding_box(union)
+        if box is None:
             log.warning("%s: the %s mask is empty: the case has no %s vessels", found[0][0], role, role)
             continue
-        vessel = sitk.GetImageFromArray(union.astype(np.uint8))
-        vessel.CopyInformation(reference)
-        vessels[role] = _label_mesh(vessel, 1, found[0][0], box=_bounding_box(union))
+        # Only the mask's box becomes an image (a vessel tree is a small part of a CT's grid).
+        vessel = sitk.GetImageFromArray(union[box].astype(np.uint8))
+        vessel.CopyInformation(_cropped(reference, box))
+        vessels[role] = _label_mesh(vessel, 1, found[0][0])
     case = Case(name or Path(manifest.folder).name, liver, tumour_meshes, vessels, liver_label=label, sources=sources,
                 segments=segments, warnings=tuple(warnings))
     # Every case read from files is oriented and checked here, the one door they all pass.
