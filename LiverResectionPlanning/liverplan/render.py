@@ -231,11 +231,11 @@ def clip_to_inside(mesh: vtk.vtkPolyData, closed: vtk.vtkPolyData, *, steps: int
     inside is decided with few exact distances (:func:`_inside`). Point arrays are
     interpolated along the edges.
     """
-    from .distance import ClosedSurface, exact_signed
+    from .distance import closed_surface, exact_signed
     from .geometry import points_of, polydata_from_arrays, triangles_of
 
     points, triangles = points_of(mesh), triangles_of(mesh)
-    solid = ClosedSurface(closed, "the liver surface")
+    solid = closed_surface(closed, "the liver surface")  # the planning's locators, when it built them
     inside = _inside(solid, points, triangles)
     count = inside[triangles].sum(axis=1)
     mixed = triangles[(count == 1) | (count == 2)]

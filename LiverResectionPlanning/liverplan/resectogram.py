@@ -36,7 +36,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from vtk.util import numpy_support
 
-from .distance import ClosedSurface, exact_signed, longest_edge_of, signed_near
+from .distance import closed_surface, exact_signed, longest_edge_of, signed_near
 from .errors import InputError
 from .geometry import points_of
 from .grids import grid_triangles
@@ -273,9 +273,10 @@ def surface_resectogram(
     u, v = np.linspace(0.0, 1.0, n_u), np.linspace(0.0, 1.0, n_v)
     points = surface.evaluate(u, v, grid=True)
     flat = points.reshape(-1, 3)
-    liver = ClosedSurface(case.liver, "the liver surface")
-    tumours = [ClosedSurface(t, f"tumour {k + 1}") for k, t in enumerate(case.tumours)]
-    vessels = {str(k): ClosedSurface(m, f"the {k} vessel") for k, m in case.vessels.items()}
+    # Shared with the planning's distances (the same meshes): their locators are built once.
+    liver = closed_surface(case.liver, "the liver surface")
+    tumours = [closed_surface(t, f"tumour {k + 1}") for k, t in enumerate(case.tumours)]
+    vessels = {str(k): closed_surface(m, f"the {k} vessel") for k, m in case.vessels.items()}
     if exact_within_mm is not None and not float(exact_within_mm) > 0:
         raise InputError(f"exact_within_mm must be a positive number of mm or None, got {exact_within_mm!r}")
     triangles = grid_triangles(n_u, n_v)
