@@ -23,7 +23,7 @@ import numpy as np
 from . import __version__
 from .errors import InputError, InvalidPlanError, LiverPlanError, TumourCutError
 
-__all__ = ["main", "build_parser", "EXIT_OK", "EXIT_USAGE", "EXIT_INPUT", "EXIT_INVALID_PLAN"]
+__all__ = ["main", "run", "build_parser", "EXIT_OK", "EXIT_USAGE", "EXIT_INPUT", "EXIT_INVALID_PLAN"]
 
 EXIT_OK, EXIT_USAGE, EXIT_INPUT, EXIT_INVALID_PLAN = 0, 2, 3, 4
 
@@ -632,5 +632,29 @@ def main(argv=None) -> int:
         return EXIT_INPUT
 
 
+#: Commands whose process ends as soon as they are done (:func:`run`).
+QUICK_EXIT_COMMANDS = ("plan", "demo", "info", "reevaluate")
+
+
+def run() -> None:
+    """The ``liverplan`` console script: :func:`main`, then the end of the process.
+
+    After a plan the interpreter would spend about half a second destroying VTK objects,
+    images and distance structures one by one; every output file is closed by then, so the
+    process of a single-case command ends at once, streams flushed. ``batch`` and ``study``
+    end normally (a batch may have worker processes to shut down).
+    """
+    code = main()
+    if len(sys.argv) > 1 and sys.argv[1] in QUICK_EXIT_COMMANDS:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        logging.shutdown()
+        os._exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()
