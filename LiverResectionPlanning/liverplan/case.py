@@ -105,7 +105,7 @@ class Case:
         -------
         SimpleITK.Image of UInt8 (LPS physical space).
         """
-        from .geometry import grid_around, label_from_surface, points_of
+        from .geometry import grid_around, label_from_surface, physical_to_index, points_of
 
         if spacing_mm is None and self.liver_label is not None:
             label = sitk.Cast(self.liver_label, sitk.sitkUInt8)
@@ -117,10 +117,20 @@ class Case:
         reference = grid_around(points_of(self.liver), spacing, margin_mm=margin_mm)
         label = label_from_surface(self.liver, reference, value=LIVER_VALUE)
         array = sitk.GetArrayFromImage(label)
+        size = np.array(reference.GetSize())
         for index, tumour in enumerate(self.tumours):
+            # Each tumour on the part of the grid around it (voxel centres inside, as on the
+            # whole grid), not on a whole-grid image of its own.
+            ijk = physical_to_index(reference, points_of(tumour))
+            low = np.clip(np.floor(ijk.min(axis=0)).astype(np.int64) - 1, 0, size)
+            high = np.clip(np.ceil(ijk.max(axis=0)).astype(np.int64) + 2, low, size)
+            if np.any(high <= low):
+                continue  # outside the grid: no voxel
+            part = reference[int(low[0]):int(high[0]), int(low[1]):int(high[1]), int(low[2]):int(high[2])]
             # GetArrayFromImage (a copy): a view would outlive the temporary image.
-            inside = sitk.GetArrayFromImage(label_from_surface(tumour, reference, value=1)) > 0
-            array[inside] = FIRST_TUMOUR_VALUE + index
+            inside = sitk.GetArrayFromImage(label_from_surface(tumour, part, value=1)) > 0
+            box = array[low[2]:high[2], low[1]:high[1], low[0]:high[0]]
+            box[inside] = FIRST_TUMOUR_VALUE + index
         result = sitk.GetImageFromArray(array)
         result.CopyInformation(reference)
         return result

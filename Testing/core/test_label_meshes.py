@@ -160,3 +160,22 @@ def test_label_case_folder_reads_to_a_coarse_liver(tmp_path, monkeypatch):
     assert geometry.enclosed_volume_mm3(coarse.liver) == pytest.approx(liver_mm3, rel=0.02)
     assert geometry.enclosed_volume_mm3(coarse.liver) == pytest.approx(geometry.enclosed_volume_mm3(fine.liver), rel=0.01)
     np.testing.assert_array_equal(sitk.GetArrayViewFromImage(coarse.liver_label), sitk.GetArrayViewFromImage(fine.liver_label))
+
+
+@pytest.mark.parametrize("spacing", [1.0, (0.7, 0.9, 1.3)])
+def test_labelmap_tumours_on_their_box_match_the_whole_grid(spacing):
+    """case.labelmap voxelises each tumour on the grid's part around it: the same voxels as
+    on the whole grid (an independent voxelisation), a tumour reaching past the liver too."""
+    from liverplan.case import FIRST_TUMOUR_VALUE, Case
+
+    source = phantom.ellipsoid_case(
+        (40.0, 30.0, 25.0), tumours=(((10.0, 0.0, 0.0), 8.0), ((-33.0, 5.0, 0.0), 9.0)), vessels=False
+    )
+    case = Case(source.name, source.liver, source.tumours, {})  # meshes only: voxelised here
+    label = case.labelmap(spacing)
+    expected = sitk.GetArrayFromImage(geometry.label_from_surface(case.liver, label, value=1))
+    for index, tumour in enumerate(case.tumours):
+        inside = sitk.GetArrayFromImage(geometry.label_from_surface(tumour, label, value=1)) > 0
+        expected[inside] = FIRST_TUMOUR_VALUE + index
+    np.testing.assert_array_equal(sitk.GetArrayViewFromImage(label), expected)
+    assert set(np.unique(expected)) == {0, 1, 2, 3}
