@@ -223,6 +223,10 @@ def write_mesh(polydata: vtk.vtkPolyData, path) -> Path:
         writer.SetInputData(polydata)
         if suffix == ".vtk":
             writer.SetFileVersion(42)  # readable by Slicer and older VTK
+        if suffix == ".vtp":
+            # zlib at its fastest level: the float arrays compress no better at VTK's default
+            # level 5 (3.30 against 3.30 MB for a plan's surface), in a third of the time.
+            writer.SetCompressionLevel(1)
         catcher = _VtkErrorCatcher()
         with catcher.watching(writer):
             status = writer.Write()
