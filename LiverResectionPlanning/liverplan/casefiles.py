@@ -392,6 +392,20 @@ def _coarse_label(mask: np.ndarray, image: sitk.Image, factors: np.ndarray) -> s
     return coarse
 
 
+def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.isin(array, values)`` by comparisons: isin's table method makes an int64 copy of
+    the whole array (8 bytes a voxel) for a uint8 label image."""
+    values = np.unique(values)
+    if len(values) and np.issubdtype(values.dtype, np.integer) and values[-1] - values[0] == len(values) - 1:
+        return (array >= values[0]) & (array <= values[-1])  # a run of values
+    if len(values) <= 8:
+        found = np.zeros(array.shape, bool)
+        for value in values:
+            found |= array == value
+        return found
+    return np.isin(array, values)
+
+
 def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData:
     """The surface of a label's voxels (:func:`surface_from_label`), made on the label's box.
 
@@ -407,14 +421,14 @@ def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData
     values = np.atleast_1d(np.asarray(values))
     array = sitk.GetArrayViewFromImage(image)
     if box is None:
-        box = _bounding_box(np.isin(array, values))
+        box = _bounding_box(_is_in(array, values))
     else:
         box = tuple(slice(max(b.start - 1, 0), min(b.stop + 1, n)) for b, n in zip(box, array.shape))
     try:
         if box is None:
             return surface_from_label(image, values)  # refuses the empty label
         part = _cropped(image, box)
-        mask = np.isin(array[box], values)
+        mask = _is_in(array[box], values)
         # Discrete flying edges puts about two triangles on each voxel face of the boundary.
         faces = sum(int(np.count_nonzero(np.diff(mask, axis=axis))) for axis in range(3))
         spacing = np.asarray(image.GetSpacing())
@@ -423,7 +437,7 @@ def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData
             # Blocks on the image's own grid (from voxel 0), whatever the box.
             start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
             aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
-            blocks = _coarse_label(np.isin(array[aligned], values), _cropped(image, aligned), factors)
+            blocks = _coarse_label(_is_in(array[aligned], values), _cropped(image, aligned), factors)
             voxels_mm3 = np.count_nonzero(mask) * float(np.prod(spacing))
             if sitk.GetArrayViewFromImage(blocks).any():
                 coarse = surface_from_label(blocks, 1)

@@ -179,3 +179,9 @@ def test_labelmap_tumours_on_their_box_match_the_whole_grid(spacing):
         expected[inside] = FIRST_TUMOUR_VALUE + index
     np.testing.assert_array_equal(sitk.GetArrayViewFromImage(label), expected)
     assert set(np.unique(expected)) == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("values", [[1], [1, 2, 3], [2, 1], [0, 5, 9], list(range(3, 40, 3)), [7, 7]])
+def test_is_in_matches_isin(values):
+    array = np.random.default_rng(1).integers(0, 12, (6, 7, 8)).astype(np.uint8)
+    np.testing.assert_array_equal(casefiles._is_in(array, np.asarray(values)), np.isin(array, values))
