@@ -212,11 +212,11 @@ def clip_to_inside(mesh: vtk.vtkPolyData, closed: vtk.vtkPolyData, *, steps: int
     inside is decided with few exact distances (:func:`_inside`). Point arrays are
     interpolated along the edges.
     """
-    from ..kernels.distance import ClosedSurface, exact_signed
+    from ..kernels.distance import closed_surface, exact_signed
     from ..kernels.geometry import points_of, polydata_from_arrays, triangles_of
 
     points, triangles = points_of(mesh), triangles_of(mesh)
-    solid = ClosedSurface(closed, "the liver surface")
+    solid = closed_surface(closed, "the liver surface")  # the planning's locators, when it built them
     inside = _inside(solid, points, triangles)
     count = inside[triangles].sum(axis=1)
     mixed = triangles[(count == 1) | (count == 2)]
@@ -282,13 +282,19 @@ def _resected_side(
 
         # A smoothed two-sided indicator: surface points lie up to a voxel outside the
         # parenchyma, where both masks are zero; the blur reaches them with the right sign.
-        inside = sitk.GetArrayViewFromImage(resected) > 0
-        outside = sitk.GetArrayViewFromImage(remnant) > 0
-        field = ndimage.gaussian_filter(inside.astype(np.float32), 1.0) - ndimage.gaussian_filter(
-            outside.astype(np.float32), 1.0
-        )
-        index = physical_to_index(resected, points)
-        return ndimage.map_coordinates(field, index[:, ::-1].T, order=1, mode="nearest")
+        # The blur is linear (one pass over inside - outside) and reaches 4 voxels
+        # (truncate 4 x sigma 1): only the box of the points, grown by that reach, is
+        # blurred; the values at the points are those of the whole image's blur.
+        zyx = physical_to_index(resected, points)[:, ::-1]
+        shape = np.array(sitk.GetArrayViewFromImage(resected).shape)
+        reach = 5
+        low = np.clip(np.floor(zyx.min(axis=0)).astype(np.int64) - reach, 0, shape)
+        high = np.clip(np.ceil(zyx.max(axis=0)).astype(np.int64) + reach + 1, low, shape)
+        box = tuple(slice(a, b) for a, b in zip(low, high))
+        inside = sitk.GetArrayViewFromImage(resected)[box] > 0
+        outside = sitk.GetArrayViewFromImage(remnant)[box] > 0
+        field = ndimage.gaussian_filter(inside.astype(np.float32) - outside.astype(np.float32), 1.0, truncate=4.0)
+        return ndimage.map_coordinates(field, (zyx - low).T, order=1, mode="nearest")
     if surface is None or not case.tumours:
         return None
     distance = vtk.vtkImplicitPolyDataDistance()
@@ -534,6 +540,7 @@ def _png_bytes(window: vtk.vtkRenderWindow) -> bytes:
     grab.SetInput(window)
     grab.SetInputBufferTypeToRGB()
     grab.ReadFrontBufferOff()
+    grab.ShouldRerenderOff()  # the caller has just rendered: read those pixels, do not draw again
     grab.Update()
     writer = vtk.vtkPNGWriter()
     writer.SetInputData(grab.GetOutput())
