@@ -45,12 +45,12 @@ args = cli.build_parser().parse_args(["plan", sys.argv[1], "--out", sys.argv[2],
 clock = time.perf_counter()
 case = cli._load_case(args)
 times["read case"] = time.perf_counter() - clock
-from liverplan.planning.planner import plan_resection
+from liverplan import plan_resection  # the package's name in every tree compared
 clock = time.perf_counter()
 plan = plan_resection(case, **cli._with_resections(args, cli._plan_keywords(args)))
 times["plan"] = time.perf_counter() - clock
 times["plan stages"] = {k: v for k, v in plan.timings.items()}
-from liverplan import outputs, report
+from liverplan import report
 original = report.write_report
 def timed_report(*a, **k):
     clock = time.perf_counter()
@@ -82,7 +82,7 @@ def build_label_case(folder, *, shape=LABEL_SHAPE, spacing_mm=LABEL_SPACING_MM) 
     import numpy as np
     import SimpleITK as sitk
 
-    from liverplan import geometry, io
+    from liverplan import geometry, io, layouts
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

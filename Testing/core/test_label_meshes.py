@@ -10,7 +10,7 @@ import SimpleITK as sitk
 import vtk
 from scipy import ndimage
 
-from liverplan import casefiles, geometry, io, phantom
+from liverplan import casefiles, geometry, io, layouts, phantom
 from liverplan.errors import InputError
 
 
