@@ -16,9 +16,11 @@ voxels^k, and the extra peak memory of a call (a fresh process per measurement).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,11 +32,35 @@ from vtk.util import numpy_support
 from liverplan import io, margins, phantom, volumetry
 from liverplan.geometry import points_of, polydata_from_arrays
 
+ROOT = Path(__file__).resolve().parents[1]
+#: The volumetry before the work on issue 14 items 4, 5 and 7 (the baseline rows).
+BASELINE_COMMIT = "d007f09"
+
 SIZE = (512, 512, 300)
 SPACING = 0.8
 SEMI_AXES = np.array([95.0, 75.0, 60.0])
 TUMOUR_CENTRE = np.array([35.0, -10.0, 5.0])
 TUMOUR_RADIUS = 15.0
+
+
+def baseline_volumetry():
+    """``liverplan.volumetry`` (with its ``barrier``) as of BASELINE_COMMIT, read from git
+    and imported as ``liverplan._volumetry_baseline``: both run in the same process."""
+    modules = {}
+    for name in ("barrier", "volumetry"):
+        text = subprocess.run(
+            ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/{name}.py"],
+            cwd=ROOT, check=True, capture_output=True, text=True,
+        ).stdout.replace("from .barrier import", "from ._barrier_baseline import")
+        with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
+            handle.write(text)
+        spec = importlib.util.spec_from_file_location(f"liverplan._{name}_baseline", handle.name)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        os.unlink(handle.name)
+        modules[name] = module
+    return modules["volumetry"]
 
 
 def _label_image(size=SIZE, spacing: float = SPACING) -> sitk.Image:

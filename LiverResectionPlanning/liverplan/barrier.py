@@ -20,6 +20,7 @@ import SimpleITK as sitk
 import vtk
 
 from .distance import triangle_mesh
+from .errors import InputError
 from .geometry import index_to_physical_matrix, physical_to_index
 
 __all__ = ["SurfaceCrossings", "surface_crossings", "barrier_mask"]
@@ -71,7 +72,7 @@ def as_triangle_mesh(surface) -> tuple[np.ndarray, np.ndarray]:
 
 
 def surface_crossings(
-    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False
+    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False, occupied=None
 ) -> SurfaceCrossings:
     """Scan-convert triangles along the three index axes of a grid.
 
@@ -92,28 +93,120 @@ def surface_crossings(
     flip : bool
         The index-to-physical map mirrors (negative determinant): flip the signs so that
         they refer to the physical normal.
+    occupied : (K, J, I) bool ndarray, optional
+        Blocks of :data:`BLOCK`^3 voxels holding liver (:func:`occupied_blocks`): scan
+        only the triangles :func:`triangles_near` keeps. The result is that of
+        ``surface_crossings(index_points, triangles[triangles_near(...)], size)``, row for
+        row, without a pass of floating-point work over the whole mesh.
     """
     size = np.asarray(size, dtype=np.int64)
-    # (coordinate, vertex, triangle): every per-triangle quantity below is a contiguous
-    # 1D array (reductions over a length-3 axis are several times slower in numpy).
-    corners = np.ascontiguousarray(index_points.T)[:, triangles.T]
-    low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, m) triangle boxes
+    coordinates = np.ascontiguousarray(np.asarray(index_points, dtype=np.float64).T)  # (3, n)
+    spans, near = _triangle_codes(coordinates, triangles, size, occupied)
+    # A triangle can only cross the lattice lines along axis a if its box holds an integer
+    # coordinate along both other axes (spans); most small triangles hold no line.
+    two_axes = (spans > 2) & (spans != 4)  # {3, 5, 6, 7}: at least two of the three bits
+    useful = np.flatnonzero(two_axes if near is None else two_axes & near)
+    # (coordinate, vertex, triangle) of the useful triangles only: every per-triangle
+    # quantity below is a contiguous 1D array (reductions over a length-3 axis are
+    # several times slower in numpy).
+    corners = coordinates[:, triangles[useful].T]
+    low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, u) triangle boxes
     high = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
-    # Cheap rejection first: a triangle can only cross the lattice lines along axis a if
-    # its box holds an integer coordinate of the grid along both other axes. The slack
-    # bounds the exact test's (1e-9 x an edge's L1 length in the projection, at most twice
-    # the largest box extent), so no triangle the exact test keeps is dropped. Most small
-    # triangles hold no line.
-    bound = 2e-9 * float((high - low).max(initial=0.0)) + 1e-12
-    has_line = [
-        np.floor(np.minimum(high[x] + bound, size[x] - 1)) >= np.ceil(np.maximum(low[x] - bound, 0))
-        for x in range(3)
-    ]
+    spans = spans[useful]
     results = []
     for axis, (b, c) in enumerate(_OTHER_AXES):
-        kept = np.flatnonzero(has_line[b] & has_line[c] & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
+        both = (1 << b) | (1 << c)
+        kept = np.flatnonzero(((spans & both) == both) & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
         results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1))
     return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
+
+
+#: Bit fields of the per-vertex codes of :func:`_triangle_codes`: 16 bits of the clipped
+#: floor per axis, then one bit per axis for "within the slack of an integer", then
+#: "in or next to an occupied block".
+_FIELD = 16
+_ON_INTEGER = 3 * _FIELD
+_NEAR_BIT = _ON_INTEGER + 3
+#: Triangles per chunk of :func:`_triangle_codes`.
+_CODE_CHUNK = 8192
+
+
+def _triangle_codes(coordinates, triangles, size, occupied):
+    """Per triangle: the axes along which its box holds an integer coordinate (bit x of
+    ``spans``, with the slack of the exact test), and (when ``occupied`` is given) whether
+    :func:`triangles_near` keeps it.
+
+    One int64 code per vertex packs its floor along each axis (clipped to [-2, n + 1]: a
+    triangle whose clipped floors agree where the true ones do not lies more than a voxel
+    outside the grid along that axis and crosses no segment of it), a flag for a
+    coordinate within the slack of an integer, and whether the vertex is in or next to an
+    occupied block. A triangle's box holds an integer along x exactly when its vertices'
+    floors differ or one lies within the slack of an integer: three gathers of codes and
+    a few integer operations per triangle decide it.
+    """
+    if len(triangles) == 0 or coordinates.shape[1] == 0:
+        return np.zeros(len(triangles), np.int64), (None if occupied is None else np.zeros(len(triangles), bool))
+    if np.any(size + 4 >= 1 << _FIELD):
+        raise InputError(f"the label grid has {size.max()} voxels along an axis: at most {(1 << _FIELD) - 5} are supported")
+    # The slack is twice the exact test's (1e-9 x an edge's L1 length in the projection,
+    # at most twice the largest box extent, itself at most the whole mesh's extent, plus
+    # 1e-12), so no triangle the exact test keeps is dropped, rounding included.
+    extent = float((coordinates.max(axis=1) - coordinates.min(axis=1)).max())
+    bound = 4e-9 * extent + 2e-11
+    floor = np.floor(coordinates)
+    code = np.zeros(coordinates.shape[1], np.int64)
+    for axis in range(3):
+        clipped = np.clip(floor[axis], -2, size[axis] + 1).astype(np.int64) + 2
+        on_integer = (coordinates[axis] - floor[axis] <= bound) | (floor[axis] + 1.0 - coordinates[axis] <= bound)
+        code |= clipped << (_FIELD * axis)
+        code |= on_integer.astype(np.int64) << (_ON_INTEGER + axis)
+    if occupied is not None:
+        code |= _vertex_near(coordinates, occupied).astype(np.int64) << _NEAR_BIT
+    # Chunks of triangles small enough for the allocator to reuse their buffers (no fresh
+    # pages per call) and for the cache to hold them.
+    spans = np.empty(len(triangles), np.uint8)
+    near = np.empty(len(triangles), bool)
+    field = (1 << _FIELD) - 1
+    low_bit = np.int64(field | (field << _FIELD) | (field << (2 * _FIELD)))
+    above_low = np.int64((field - 1) | ((field - 1) << _FIELD) | ((field - 1) << (2 * _FIELD)))
+    masks = [np.int64(field << (_FIELD * axis)) for axis in range(3)]
+    coarse = np.empty(len(triangles), bool)
+    for begin in range(0, len(triangles), _CODE_CHUNK):
+        rows = triangles[begin : begin + _CODE_CHUNK]
+        first, second, third = code[rows[:, 0]], code[rows[:, 1]], code[rows[:, 2]]
+        union = first | second
+        union |= third
+        np.bitwise_xor(second, first, out=second)
+        np.bitwise_xor(third, first, out=third)
+        differ = np.bitwise_or(second, third, out=second)
+        out = spans[begin : begin + len(rows)]
+        np.right_shift(union, _ON_INTEGER, out=first)
+        first &= 7
+        for axis in range(3):
+            first |= (differ & masks[axis] != 0).view(np.uint8) << np.uint8(axis)
+        out[:] = first
+        near[begin : begin + len(rows)] = (union >> _NEAR_BIT) & 1
+        coarse[begin : begin + len(rows)] = (differ & above_low) != 0
+    del low_bit
+    if occupied is None:
+        return spans, None
+    # Larger triangles are kept whatever their vertices (triangles_near): a box more than
+    # BLOCK - 2 >= 2 voxels across has floors two or more apart, so the floors' bits above
+    # the lowest differ; only those candidates get the exact extent test.
+    candidates = np.flatnonzero(coarse & ~near)
+    if len(candidates):
+        near[candidates] = _large(coordinates, triangles[candidates], BLOCK)
+    return spans, near
+
+
+def _large(coordinates, triangles, block):
+    """Triangles more than ``block - 2`` voxels across along some axis."""
+    first, second, third = np.ascontiguousarray(triangles.T)
+    large = np.zeros(len(first), bool)
+    for axis in range(3):
+        c0, c1, c2 = coordinates[axis][first], coordinates[axis][second], coordinates[axis][third]
+        large |= np.maximum(np.maximum(c0, c1), c2) - np.minimum(np.minimum(c0, c1), c2) > block - 2
+    return large
 
 
 def _lines(low, high, slack, count):
@@ -241,22 +334,24 @@ def triangles_near(index_points: np.ndarray, triangles: np.ndarray, occupied: np
     occupied block thus keeps all its crossings, and the scan conversion of the kept
     triangles is exact there (work grows with the surface near the liver, not the mesh).
     """
+    coordinates = np.ascontiguousarray(np.asarray(index_points, dtype=np.float64).T)  # (3, n): 1D arrays per axis
+    vertex_near = _vertex_near(coordinates, occupied, block)
+    first, second, third = np.ascontiguousarray(triangles.T)
+    keep = vertex_near[first] | vertex_near[second] | vertex_near[third]
+    return np.flatnonzero(keep | _large(coordinates, triangles, block))
+
+
+def _vertex_near(coordinates: np.ndarray, occupied: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """Per vertex ((3, n) index coordinates): in or next to an occupied block."""
     from scipy import ndimage
 
     # Blocks in or next to an occupied one, with a border of one block around the grid.
     near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
     n_k, n_j, n_i = near.shape
-    coordinates = np.ascontiguousarray(index_points.T)  # (3, n): 1D arrays per axis
     cell = np.floor(coordinates * (1.0 / block)).astype(np.int64) + 1
     for axis, count in enumerate((n_i, n_j, n_k)):
         np.clip(cell[axis], 0, count - 1, out=cell[axis])  # far vertices: a border block
-    vertex_near = near.ravel()[(cell[2] * n_j + cell[1]) * n_i + cell[0]]
-    first, second, third = np.ascontiguousarray(triangles.T)
-    keep = vertex_near[first] | vertex_near[second] | vertex_near[third]
-    for axis in range(3):
-        c0, c1, c2 = coordinates[axis][first], coordinates[axis][second], coordinates[axis][third]
-        keep |= np.maximum(np.maximum(c0, c1), c2) - np.minimum(np.minimum(c0, c1), c2) > block - 2
-    return np.flatnonzero(keep)
+    return near.ravel()[(cell[2] * n_j + cell[1]) * n_i + cell[0]]
 
 
 def mirrors(image: sitk.Image) -> bool:
@@ -339,7 +434,36 @@ def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
     return unique, np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
 
 
-def is_touched(keys: np.ndarray, hit_keys: np.ndarray) -> np.ndarray:
+class SegmentSet:
+    """A set of segments (keys ``lower voxel * 3 + axis``) as one bit per axis in a byte
+    per voxel of the grid: membership costs one gather, where the sorted keys need a
+    binary search per query. Only the bytes of the touched voxels are written (the
+    zeroed buffer costs no pass over the grid); ``bits`` lets sets share a scratch buffer
+    (:meth:`remove` clears what :meth:`add` set)."""
+
+    def __init__(self, keys: np.ndarray, n_voxels: int, *, bits: np.ndarray | None = None) -> None:
+        self.bits = np.zeros(n_voxels, np.uint8) if bits is None else bits
+        self.add(keys)
+
+    def add(self, keys: np.ndarray) -> None:
+        lower, axis = np.divmod(keys, 3)
+        for a in range(3):  # unique keys: no voxel twice per axis
+            self.bits[lower[axis == a]] |= np.uint8(1 << a)
+
+    def remove(self, keys: np.ndarray) -> None:
+        lower, axis = np.divmod(keys, 3)
+        for a in range(3):
+            self.bits[lower[axis == a]] &= np.uint8(~(1 << a) & 0xFF)
+
+    def contains(self, keys: np.ndarray) -> np.ndarray:
+        lower, axis = np.divmod(keys, 3)
+        return ((self.bits[lower] >> axis.astype(np.uint8)) & 1).view(bool)
+
+
+def is_touched(keys: np.ndarray, hit_keys) -> np.ndarray:
+    """Per key: in ``hit_keys`` (sorted unique keys, or a :class:`SegmentSet`)."""
+    if isinstance(hit_keys, SegmentSet):
+        return hit_keys.contains(keys)
     position = np.minimum(np.searchsorted(hit_keys, keys), max(len(hit_keys) - 1, 0))
     return hit_keys[position] == keys if len(hit_keys) else np.zeros(len(keys), bool)
 

@@ -30,6 +30,7 @@ import SimpleITK as sitk
 import vtk
 
 from .barrier import (
+    SegmentSet,
     SurfaceCrossings,
     VoxelGrid,
     as_triangle_mesh,
@@ -42,7 +43,6 @@ from .barrier import (
     occupied_blocks,
     surface_crossings,
     to_index,
-    triangles_near,
 )
 from .errors import InputError, InvalidPlanError, ResectionLeakError
 from .geometry import as_points, index_to_physical, label_from_surface, physical_to_index
@@ -197,18 +197,34 @@ def _mm(point) -> str:
     return "(" + ", ".join(f"{v:.1f}" for v in point) + ") mm"
 
 
-def _grow(work: np.ndarray, seed_flat: np.ndarray, grid: VoxelGrid, lower: int, upper: int) -> np.ndarray:
-    image = sitk.GetImageFromArray(work)
-    seeds = [tuple(int(v) for v in ijk) for ijk in grid.coords(seed_flat)]
-    grown = sitk.ConnectedThreshold(
-        image,
-        seedList=seeds,
-        lower=float(lower),
-        upper=float(upper),
-        replaceValue=1,
-        connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
-    )
-    return sitk.GetArrayViewFromImage(grown).ravel() > 0
+class _Regions:
+    """Growths through the liver minus the barrier: the label crop with the barrier
+    written above every label, made an image once for every growth of a call (the
+    tumours, the voxels they missed, each tumour group).
+
+    A flood fill (SimpleITK ConnectedThreshold, face connectivity) costs what it reaches,
+    the part to resect: a labelling of all components of the box cost more whenever the
+    resected part is small beside the liver (parenchyma-sparing plans).
+    """
+
+    def __init__(self, work: np.ndarray, lower: int, upper: int) -> None:
+        self.image = sitk.GetImageFromArray(work)
+        self.lower, self.upper = float(lower), float(upper)
+        self.shape = work.shape
+
+    def grow(self, seed_flat: np.ndarray) -> np.ndarray:
+        """Flat boolean array (owned): the voxels face-connected to a seed within the range."""
+        k, rest = np.divmod(np.asarray(seed_flat, dtype=np.int64), self.shape[1] * self.shape[2])
+        j, i = np.divmod(rest, self.shape[2])
+        grown = sitk.ConnectedThreshold(
+            self.image,
+            seedList=[(int(a), int(b), int(c)) for a, b, c in zip(i, j, k)],
+            lower=self.lower,
+            upper=self.upper,
+            replaceValue=1,
+            connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
+        )
+        return sitk.GetArrayViewFromImage(grown).ravel() > 0
 
 
 def _seed_voxels(seeds, liver_label, full, offset, grid, liver_value, barrier) -> np.ndarray:
@@ -358,18 +374,21 @@ def resection_volumes(
     reference = _sub_reference(liver_label, box)
     crop = np.array(full[box])
     grid = VoxelGrid(reference.GetSize())
-    index_points = to_index(liver_label, points)
+    # (3, n): reductions per axis over contiguous rows (over a length-3 axis they are slow).
+    coordinates = np.ascontiguousarray(to_index(liver_label, points).T)
     image_size = np.array(liver_label.GetSize())
-    if np.any(index_points.max(axis=0) < -0.5) or np.any(index_points.min(axis=0) > image_size - 0.5):
+    if np.any(coordinates.max(axis=1) < -0.5) or np.any(coordinates.min(axis=1) > image_size - 0.5):
         raise InputError(
             "the resection surface lies outside the label image: are the surface and the image in the "
             "same frame (LPS, mm)?"
         )
     # Only the triangles near the liver can touch a segment with a liver end: the barrier,
     # the sides and the leak check read no other (barrier.triangles_near).
-    index_points -= offset
-    near = triangles_near(index_points, triangles, occupied_blocks(crop, liver_value))
-    crossings = surface_crossings(index_points, triangles[near], grid.size, flip=mirrors(liver_label))
+    coordinates -= offset[:, None]
+    index_points = coordinates.T
+    crossings = surface_crossings(
+        index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied_blocks(crop, liver_value)
+    )
 
     liver = crop.ravel() >= liver_value
     largest_label = int(crop.max())
@@ -390,27 +409,24 @@ def resection_volumes(
     barrier_label = largest_label + 1
     work = crop if barrier_label <= np.iinfo(crop.dtype).max else crop.astype(np.uint32)
     work.ravel()[barrier_flat] = barrier_label
-    lower, upper = liver_value, barrier_label - 1
+    regions = _Regions(work, liver_value, barrier_label - 1)
+    del work
     warnings: list[str] = []
     if seeds is not None:
         seed_flat = _seed_voxels(seeds, liver_label, full, offset, grid, liver_value, barrier)
-        grown = _grow(work, seed_flat, grid, lower, upper)
+        grown = regions.grow(seed_flat)
         groups = [seed_flat]
     else:
-        grown, seed_flat, groups = _grow_from_tumours(
-            work, tumour_ids, barrier, grid, lower, upper, reseed=cut is None
-        )
+        grown, seed_flat, groups = _grow_from_tumours(regions, tumour_ids, barrier, grid, reseed=cut is None)
 
     on_surface = np.isin(barrier_flat, grid.flat(crossings.marked[crossings.on_centre]))
     resected_barrier, conflicts = assign_sides(
-        barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys
+        barrier_flat, on_surface, liver, barrier, grown, grid, SegmentSet(hit_keys, liver.size)
     )
     leaks = leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown)
     if len(leaks):
         if len(groups) > 1:
-            _check_tumours_together(
-                work, groups, crossings, grid, hit_keys, hit_sums, liver, barrier, lower, upper
-            )
+            _check_tumours_together(regions, groups, crossings, grid, hit_keys, hit_sums, liver, barrier)
         raise _leak_error(crossings.index[leaks] + offset, liver_label, points, triangles, full, liver_value)
 
     resected = grown  # owned here (a comparison's result)
@@ -488,6 +504,8 @@ class _BoxMask:
         self.spacing, self.direction = image.GetSpacing(), image.GetDirection()
 
     def image(self) -> sitk.Image:
+        if callable(self.codes):  # made on first read (shared by the result's masks)
+            self.codes = self.codes()
         mask = sitk.Image(self.size, sitk.sitkUInt8)
         mask.SetOrigin(self.origin)
         mask.SetSpacing(self.spacing)
@@ -522,7 +540,7 @@ Volumetry.resected_mask = _MaskField("resected_mask")
 Volumetry.remnant_mask = _MaskField("remnant_mask")
 
 
-def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper, *, reseed: bool):
+def _grow_from_tumours(regions, tumour_ids, barrier, grid, *, reseed: bool):
     """Growth from every tumour: one seed per tumour (its voxel nearest to its centroid),
     then, when ``reseed`` (no tumour is cut), the tumour voxels the growth missed (tumour
     islands joined to the rest only across the surface)."""
@@ -541,10 +559,10 @@ def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper, *, reseed:
         seeds.append(members[np.argmin(np.sum((grid.coords(members) - centre) ** 2, axis=1))])
         groups.append(members)
     seed_flat = np.array(seeds, dtype=np.int64)
-    grown = _grow(work, seed_flat, grid, lower, upper)
+    grown = regions.grow(seed_flat)
     missed = flat[~grown[flat]]
     if reseed and len(missed):
-        grown = grown | _grow(work, missed, grid, lower, upper)
+        grown = grown | regions.grow(missed)
         seed_flat = np.concatenate([seed_flat, missed])
     return grown, seed_flat, groups
 
@@ -560,12 +578,10 @@ def _tumour_cut(hit_keys, grid, tumour_ids) -> tuple[int, int] | None:
     return int(tumour_ids[middle]), int(middle)
 
 
-def _check_tumours_together(
-    work, groups, crossings, grid, hit_keys, hit_sums, liver, barrier, lower, upper
-) -> None:
+def _check_tumours_together(regions, groups, crossings, grid, hit_keys, hit_sums, liver, barrier) -> None:
     """When growth from all tumours leaks, tell apart a surface that separates tumours."""
     for members in groups:
-        grown = _grow(work, members[:1], grid, lower, upper)
+        grown = regions.grow(members[:1])
         if len(leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown)):
             return
     raise InvalidPlanError(
@@ -755,13 +771,13 @@ def multi_resection_volumes(
     occupied = occupied_blocks(crop, liver_value)
     for number, surface in enumerate(surfaces):
         points, triangles = extend_edges(*as_triangle_mesh(surface), float(edge_extension_mm))
-        index_points = to_index(liver_label, points)
-        if np.any(index_points.max(axis=0) < -0.5) or np.any(index_points.min(axis=0) > np.array(liver_label.GetSize()) - 0.5):
+        coordinates = np.ascontiguousarray(to_index(liver_label, points).T)  # (3, n), as resection_volumes
+        if np.any(coordinates.max(axis=1) < -0.5) or np.any(coordinates.min(axis=1) > np.array(liver_label.GetSize()) - 0.5):
             raise InputError(f"the surface of resection {number + 1} lies outside the label image (frame LPS, mm?)")
-        index_points -= offset
+        coordinates -= offset[:, None]
+        index_points = coordinates.T
         # Only the triangles near the liver can touch a segment with a liver end (as resection_volumes).
-        near = triangles_near(index_points, triangles, occupied)
-        found = surface_crossings(index_points, triangles[near], grid.size, flip=mirrors(liver_label))
+        found = surface_crossings(index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied)
         crossings.append(found)
         hit_keys, hit_sums = hit_segments(found, grid)
         keys.append(hit_keys)
@@ -769,6 +785,7 @@ def multi_resection_volumes(
         barrier[grid.flat(found.marked)] = True
     barrier &= liver
     all_keys, touch_count = np.unique(np.concatenate(keys), return_counts=True)
+    touched = SegmentSet(all_keys, liver.size)
     free = liver & ~barrier
     labelled = sitk.ConnectedComponent(sitk.GetImageFromArray(free.reshape(crop.shape).view(np.uint8)), False)
     component = sitk.GetArrayViewFromImage(labelled).ravel()  # uint32, read-only; labelled lives on
@@ -791,8 +808,8 @@ def multi_resection_volumes(
             single = touch_count[np.minimum(np.searchsorted(all_keys, key), len(all_keys) - 1)] == 1
             keep = (sums[number][position] != 0) & single
             lower_a, lower_flat = lower_a[keep], lower_flat[keep]
-            below, ok_below = walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, all_keys)
-            above, ok_above = walk_off_barrier(lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, all_keys)
+            below, ok_below = walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, touched)
+            above, ok_above = walk_off_barrier(lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, touched)
             ok = ok_below & ok_above & liver[below] & liver[above]
             pair = component[below[ok]].astype(np.int64) * n_nodes + component[above[ok]]
             edges.append(pair * len(surfaces) + number)
@@ -830,7 +847,7 @@ def multi_resection_volumes(
             neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
             neighbour = np.where(valid, neighbour, 0)
             in_liver = valid & liver[neighbour]
-            crossed = is_touched(key, all_keys)
+            crossed = is_touched(key, touched)
             plain = in_liver & free[neighbour]
             votes.append(np.flatnonzero(plain & ~crossed) * n_nodes + component[neighbour[plain & ~crossed]])
             across.append(np.stack([np.flatnonzero(plain & crossed), component[neighbour[plain & crossed]]], 1))
@@ -868,6 +885,7 @@ def multi_resection_volumes(
     conflicts = 0
     # Scratch flags, set and reset locally (no sort of the voxels per surface).
     mask, grown, centre = (np.zeros(liver.size, bool) for _ in range(3))
+    scratch = np.zeros(liver.size, np.uint8)
     steps = np.concatenate([grid.strides, -grid.strides])
     for number, found in enumerate(crossings):
         marked = grid.flat(found.marked)
@@ -886,7 +904,9 @@ def multi_resection_volumes(
         centre[marked[found.on_centre]] = True
         on_centre = centre[own]
         centre[marked[found.on_centre]] = False
-        sides, disagree = assign_sides(own, on_centre, liver, mask, grown, grid, keys[number])
+        own_keys = SegmentSet(keys[number], liver.size, bits=scratch)
+        sides, disagree = assign_sides(own, on_centre, liver, mask, grown, grid, own_keys)
+        own_keys.remove(keys[number])
         voxel_bits[own] = np.where(sides, voxel_bits[own] | flag, voxel_bits[own] & ~flag)
         mask[own] = False
         grown[near] = False
@@ -894,8 +914,10 @@ def multi_resection_volumes(
 
     voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
     total_voxels = int(np.count_nonzero(liver))
-    counts = np.bincount(voxel_bits, minlength=1 << len(surfaces))
-    counts[0] -= liver.size - total_voxels
+    # Counts over the resected voxels only (a bincount of the whole box casts it to int64).
+    removed = np.flatnonzero(voxel_bits)
+    counts = np.bincount(voxel_bits[removed], minlength=1 << len(surfaces))
+    counts[0] = total_voxels - len(removed)
     values = np.arange(len(counts), dtype=np.uint32)
     member = (values[:, None] >> np.arange(len(surfaces), dtype=np.uint32)) & 1  # (values, resections)
     per_resection = counts @ member
@@ -946,8 +968,7 @@ def multi_resection_volumes(
             f"{conflicts} barrier voxels touch both sides of a surface without the surface between them; they "
             "were given to the majority side"
         )
-    codes = liver.view(np.uint8) + (voxel_bits != 0).view(np.uint8)  # as resection_volumes' masks
-    codes.shape = crop.shape
+    codes = _memo(lambda: (liver.view(np.uint8) + (voxel_bits != 0).view(np.uint8)).reshape(crop.shape))
     return MultiVolumetry(
         resected_ml=resected_voxels * voxel_ml,
         remnant_ml=remnant_voxels * voxel_ml,
@@ -974,6 +995,19 @@ def multi_resection_volumes(
         tumour_resections=tumour_resections,
         findings=tuple(findings),
     )
+
+
+def _memo(function):
+    """``function`` computed on the first call, then its result (the masks' codes: as
+    resection_volumes', 0 outside the liver, 1 remnant, 2 resected)."""
+    result = []
+
+    def once():
+        if not result:
+            result.append(function())
+        return result[0]
+
+    return once
 
 
 def _popcount(values: np.ndarray) -> np.ndarray:

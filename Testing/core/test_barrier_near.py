@@ -100,3 +100,43 @@ def test_masks_are_images_built_once_on_first_read():
     assert np.array_equal(sitk.GetArrayFromImage(resected) > 0, expected)
     assert np.array_equal(sitk.GetArrayFromImage(remnant) > 0, liver & ~expected)
     assert result.resected_voxels == int(expected.sum())
+
+
+@pytest.mark.parametrize("kind", ["small", "large"])
+def test_scan_of_the_near_triangles_in_one_pass_is_row_for_row_the_two_step_scan(kind):
+    # surface_crossings(occupied=...) decides the near triangles and the lattice lines from
+    # integer codes per vertex; oracle: triangles_near, then the scan of the kept rows.
+    rng = np.random.default_rng(11 if kind == "small" else 12)
+    size = np.array([30, 26, 22])
+    k, j, i = np.meshgrid(*(np.arange(n) for n in size[::-1]), indexing="ij")
+    labels = ((((i - 12) / 9.0) ** 2 + ((j - 13) / 6.0) ** 2 + ((k - 9) / 5.0) ** 2) <= 1).astype(np.uint8)
+    occupied = barrier.occupied_blocks(labels, 1)
+    points, triangles = _mesh(rng, kind)
+    points[::11] = np.round(points[::11] * 2) / 2  # vertices on lattice lines and half-way
+    points[::13] += np.array([0.0, 1e-12, -1e-12])  # within the slack of an integer
+    far = points[::17] * 40 - 300  # far outside the grid, on both sides
+    points = np.concatenate([points, far])
+    triangles = np.concatenate([triangles, len(points) - len(far) + rng.integers(0, len(far), (40, 3))])
+    for flip in (False, True):
+        expected = barrier.surface_crossings(
+            points, triangles[barrier.triangles_near(points, triangles, occupied)], size, flip=flip
+        )
+        found = barrier.surface_crossings(points, triangles, size, flip=flip, occupied=occupied)
+        assert len(found.axis) > 0
+        for field, value in zip(expected._fields, expected):
+            assert np.array_equal(getattr(found, field), value), field
+
+
+def test_segment_set_membership_matches_the_sorted_keys():
+    rng = np.random.default_rng(5)
+    n_voxels = 5000
+    keys = np.unique(rng.integers(0, 3 * n_voxels, 2000))
+    queries = np.concatenate([keys, rng.integers(0, 3 * n_voxels, 4000)])
+    segments = barrier.SegmentSet(keys, n_voxels)
+    assert np.array_equal(barrier.is_touched(queries, segments), barrier.is_touched(queries, keys))
+    others = np.unique(rng.integers(0, 3 * n_voxels, 500))
+    shared = barrier.SegmentSet(others, n_voxels, bits=segments.bits)
+    assert np.array_equal(shared.contains(queries), np.isin(queries, np.union1d(keys, others)))
+    shared.remove(others)
+    segments.remove(keys)
+    assert not segments.bits.any()
