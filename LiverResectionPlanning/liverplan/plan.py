@@ -480,18 +480,9 @@ def _evaluate(
     )
     contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
     timer.done()
-    volumes = {
-        "resected_ml": float(volumetry.resected_ml),
-        "remnant_ml": float(volumetry.remnant_ml),
-        "total_ml": float(volumetry.total_ml),
-        "remnant_percent": float(volumetry.remnant_percent),
-        "tumour_ml": float(volumetry.tumour_ml),
-        "barrier_voxels": int(volumetry.barrier_voxels),
-        "spacing_mm": [float(s) for s in label.GetSpacing()],
-    }
     return {
         "surface_mesh": mesh,
-        "volumes": volumes,
+        "volumes": volumetry.volumes(),
         "volumetry": volumetry,
         "margins": tuple(margins),
         "vessel_contacts": tuple(contacts),

@@ -336,16 +336,7 @@ def evaluate_resections(resections, meshes, case, label, parameters, timer) -> d
         }
         for r, resection in enumerate(resections)
     )
-    volumes = {
-        "resected_ml": float(volumetry.resected_ml),
-        "remnant_ml": float(volumetry.remnant_ml),
-        "total_ml": float(volumetry.total_ml),
-        "remnant_percent": float(volumetry.remnant_percent),
-        "tumour_ml": float(volumetry.tumour_ml),
-        "barrier_voxels": int(volumetry.barrier_voxels),
-        "spacing_mm": [float(s) for s in label.GetSpacing()],
-        "overlap_ml": float(volumetry.overlap_ml),
-    }
+    volumes = volumetry.volumes()
     findings = list(dict.fromkeys(findings))
     return {
         "meshes": maps,

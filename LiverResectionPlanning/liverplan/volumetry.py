@@ -99,6 +99,8 @@ class Volumetry:
         in the remnant (``tumour_in_remnant_ml``).
     tumour_in_remnant_ml : float
         Tumour volume on the remnant side (0 for a valid plan).
+    spacing_mm : tuple of float
+        The label image's voxel spacing (i, j, k).
     """
 
     resected_ml: float
@@ -116,6 +118,20 @@ class Volumetry:
     warnings: tuple[str, ...] = ()
     cuts_tumour: bool = False
     tumour_in_remnant_ml: float = 0.0
+    spacing_mm: tuple = ()
+
+    def volumes(self) -> dict:
+        """The plan's ``volumes`` entry: millilitres, remnant percentage, barrier voxels and
+        the voxel spacing (mm), as plain floats and ints (plan files, ``--json``)."""
+        return {
+            "resected_ml": float(self.resected_ml),
+            "remnant_ml": float(self.remnant_ml),
+            "total_ml": float(self.total_ml),
+            "remnant_percent": float(self.remnant_percent),
+            "tumour_ml": float(self.tumour_ml),
+            "barrier_voxels": int(self.barrier_voxels),
+            "spacing_mm": [float(s) for s in self.spacing_mm],
+        }
 
 
 #: Label images kept by :func:`case_labelmap` (a case or two, at one or two spacings).
@@ -148,9 +164,27 @@ def case_labelmap(case, spacing_mm=None) -> sitk.Image:
     label = case.labelmap(spacing_mm)
     # The entry holds the case, so its id (and its images' ids) cannot be reused meanwhile.
     _labelmaps[key] = (case, label)
+    _shared_labels[id(label)] = (label, {})
     while len(_labelmaps) > LABELMAP_CACHE_SIZE:
-        _labelmaps.popitem(last=False)
+        _, (_, evicted) = _labelmaps.popitem(last=False)
+        _shared_labels.pop(id(evicted), None)
     return label
+
+
+#: For the label images :func:`case_labelmap` shares (read-only by contract): the liver's
+#: bounding box per liver value, found once per case rather than by a scan of the whole
+#: image at every call. Keyed by the image's id; the entry holds the image.
+_shared_labels: dict = {}
+
+
+def _cached_liver_box(liver_label: sitk.Image, array: np.ndarray, liver_value: int):
+    entry = _shared_labels.get(id(liver_label))
+    if entry is None or entry[0] is not liver_label:
+        return _liver_box(array, liver_value)
+    boxes = entry[1]
+    if liver_value not in boxes:
+        boxes[liver_value] = _liver_box(array, liver_value)
+    return boxes[liver_value]
 
 
 def _check_label(liver_label, liver_value) -> None:
@@ -369,7 +403,7 @@ def resection_volumes(
         raise InputError(f"edge_extension_mm must be a non-negative number, got {edge_extension_mm}")
     points, triangles = extend_edges(points, triangles, float(edge_extension_mm))
     full = sitk.GetArrayViewFromImage(liver_label)
-    box = _liver_box(full, liver_value)
+    box = _cached_liver_box(liver_label, full, liver_value)
     offset = np.array([s.start for s in box[::-1]], dtype=np.int64)
     reference = _sub_reference(liver_label, box)
     crop = np.array(full[box])
@@ -473,22 +507,41 @@ def resection_volumes(
         )
     for text in warnings:
         log.warning("%s", text)
-    return Volumetry(
-        resected_ml=resected_voxels * voxel_ml,
-        remnant_ml=remnant_voxels * voxel_ml,
-        total_ml=total_voxels * voxel_ml,
-        tumour_ml=int(np.count_nonzero(tumour_ids)) * voxel_ml,
-        remnant_percent=remnant_percent,
+    return _result(
+        Volumetry,
+        liver_label,
+        box,
+        codes,
         resected_voxels=resected_voxels,
-        remnant_voxels=remnant_voxels,
         total_voxels=total_voxels,
-        resected_mask=_BoxMask(codes, 2, box, liver_label),
-        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        tumour_voxels=int(np.count_nonzero(tumour_ids)),
         seeds_used=index_to_physical(liver_label, grid.coords(seed_flat) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),
         cuts_tumour=cut is not None,
         tumour_in_remnant_ml=tumour_in_remnant_ml,
+    )
+
+
+def _result(kind, liver_label, box, codes, /, *, resected_voxels, total_voxels, tumour_voxels, **fields):
+    """A :class:`Volumetry` (or ``kind``, a subclass) from voxel counts: the volumes,
+    percentages and lazy masks (``codes`` on the liver box: 0 outside the liver, 1
+    remnant, 2 resected; or a function making them) of both volumetry functions."""
+    voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
+    remnant_voxels = total_voxels - resected_voxels
+    return kind(
+        resected_ml=resected_voxels * voxel_ml,
+        remnant_ml=remnant_voxels * voxel_ml,
+        total_ml=total_voxels * voxel_ml,
+        tumour_ml=tumour_voxels * voxel_ml,
+        remnant_percent=100.0 * remnant_voxels / total_voxels,
+        resected_voxels=resected_voxels,
+        remnant_voxels=remnant_voxels,
+        total_voxels=total_voxels,
+        resected_mask=_BoxMask(codes, 2, box, liver_label),
+        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        spacing_mm=tuple(float(v) for v in liver_label.GetSpacing()),
+        **fields,
     )
 
 
@@ -672,6 +725,10 @@ class MultiVolumetry(Volumetry):
     tumour_resections: tuple = ()
     findings: tuple = ()
 
+    def volumes(self) -> dict:
+        """:meth:`Volumetry.volumes` of the combined result, with the overlap (ml)."""
+        return {**super().volumes(), "overlap_ml": float(self.overlap_ml)}
+
     @property
     def resection_label(self) -> sitk.Image:
         """UInt8 on the label grid: 0 not resected, ``r + 1`` for the first resection (lowest
@@ -753,7 +810,7 @@ def multi_resection_volumes(
             f"{len(surfaces)} surfaces and {len(targets)} groups"
         )
     full = sitk.GetArrayViewFromImage(liver_label)
-    box = _liver_box(full, liver_value)
+    box = _cached_liver_box(liver_label, full, liver_value)
     offset = np.array([s.start for s in box[::-1]], dtype=np.int64)
     reference = _sub_reference(liver_label, box)
     crop = np.array(full[box])
@@ -969,17 +1026,14 @@ def multi_resection_volumes(
             "were given to the majority side"
         )
     codes = _memo(lambda: (liver.view(np.uint8) + (voxel_bits != 0).view(np.uint8)).reshape(crop.shape))
-    return MultiVolumetry(
-        resected_ml=resected_voxels * voxel_ml,
-        remnant_ml=remnant_voxels * voxel_ml,
-        total_ml=total_voxels * voxel_ml,
-        tumour_ml=int(np.count_nonzero(tumour_ids)) * voxel_ml,
-        remnant_percent=remnant_percent,
+    return _result(
+        MultiVolumetry,
+        liver_label,
+        box,
+        codes,
         resected_voxels=resected_voxels,
-        remnant_voxels=remnant_voxels,
         total_voxels=total_voxels,
-        resected_mask=_BoxMask(codes, 2, box, liver_label),
-        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        tumour_voxels=int(np.count_nonzero(tumour_ids)),
         seeds_used=index_to_physical(liver_label, grid.coords(np.array(seed_flat, np.int64)) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),

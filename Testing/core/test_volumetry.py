@@ -386,3 +386,35 @@ def test_real_case_planar_cut_near_the_tumour(case_a):
     pieces, _ = ndimage.label(liver & (voxel_centres(label)[..., 0] < cut_x))
     expected = np.isin(pieces, np.unique(pieces[tumour & (pieces > 0)]))
     assert np.array_equal(mask_array(result.resected_mask), expected)
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_the_case_labelmap_box_is_found_once_and_gives_the_same_voxels(case_a):
+    # The label image case_labelmap shares keeps its liver box; oracle: the same call on
+    # an unshared copy of the image (its box found by a scan of the whole array).
+    from liverplan import volumetry
+
+    label = volumetry.case_labelmap(case_a, 1.0)
+    copy = sitk.Image(label)
+    surface = plane_patch((2.0, -175.0, -303.0), (1, 0, 0), 160.0, 161)
+    shared = resection_volumes(label, surface, tumours=case_a.tumours)
+    assert volumetry._shared_labels[id(label)][1][1] == volumetry._liver_box(sitk.GetArrayViewFromImage(label), 1)
+    again = resection_volumes(label, surface, tumours=case_a.tumours)
+    alone = resection_volumes(copy, surface, tumours=case_a.tumours)
+    assert id(copy) not in volumetry._shared_labels
+    for result in (again, alone):
+        assert (result.resected_voxels, result.remnant_voxels, result.barrier_voxels) == (
+            shared.resected_voxels, shared.remnant_voxels, shared.barrier_voxels
+        )
+        assert np.array_equal(mask_array(result.resected_mask), mask_array(shared.resected_mask))
+        assert np.array_equal(mask_array(result.remnant_mask), mask_array(shared.remnant_mask))
+    assert shared.volumes() == {
+        "resected_ml": shared.resected_ml,
+        "remnant_ml": shared.remnant_ml,
+        "total_ml": shared.total_ml,
+        "remnant_percent": shared.remnant_percent,
+        "tumour_ml": shared.tumour_ml,
+        "barrier_voxels": shared.barrier_voxels,
+        "spacing_mm": [1.0, 1.0, 1.0],
+    }
