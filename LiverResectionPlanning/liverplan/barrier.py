@@ -146,48 +146,59 @@ def _triangle_codes(coordinates, triangles, size, occupied):
     """
     if len(triangles) == 0 or coordinates.shape[1] == 0:
         return np.zeros(len(triangles), np.int64), (None if occupied is None else np.zeros(len(triangles), bool))
-    if np.any(size + 4 >= 1 << _FIELD):
-        raise InputError(f"the label grid has {size.max()} voxels along an axis: at most {(1 << _FIELD) - 5} are supported")
+    if np.any(size + 4 >= 1 << (_FIELD - 1)):
+        raise InputError(
+            f"the label grid has {size.max()} voxels along an axis: at most {(1 << (_FIELD - 1)) - 5} are supported"
+        )
     # The slack is twice the exact test's (1e-9 x an edge's L1 length in the projection,
     # at most twice the largest box extent, itself at most the whole mesh's extent, plus
     # 1e-12), so no triangle the exact test keeps is dropped, rounding included.
     extent = float((coordinates.max(axis=1) - coordinates.min(axis=1)).max())
     bound = 4e-9 * extent + 2e-11
-    floor = np.floor(coordinates)
-    code = np.zeros(coordinates.shape[1], np.int64)
-    for axis in range(3):
-        clipped = np.clip(floor[axis], -2, size[axis] + 1).astype(np.int64) + 2
-        on_integer = (coordinates[axis] - floor[axis] <= bound) | (floor[axis] + 1.0 - coordinates[axis] <= bound)
-        code |= clipped << (_FIELD * axis)
-        code |= on_integer.astype(np.int64) << (_ON_INTEGER + axis)
+    floor = np.floor(coordinates)  # (3, n)
+    fraction = coordinates - floor  # exact
+    on_integer = (fraction <= bound) | (fraction >= 1.0 - bound)
+    clipped = np.clip(floor, -2.0, (size + 1)[:, None].astype(np.float64)).astype(np.int64)
+    clipped += 2
+    clipped <<= np.array([[0], [_FIELD], [2 * _FIELD]], np.int64)
+    code = clipped[0] | clipped[1] | clipped[2]
+    code |= (on_integer.astype(np.int64) << np.arange(_ON_INTEGER, _ON_INTEGER + 3, dtype=np.int64)[:, None]).sum(axis=0)
     if occupied is not None:
         code |= _vertex_near(coordinates, occupied).astype(np.int64) << _NEAR_BIT
     # Chunks of triangles small enough for the allocator to reuse their buffers (no fresh
     # pages per call) and for the cache to hold them.
     spans = np.empty(len(triangles), np.uint8)
     near = np.empty(len(triangles), bool)
-    field = (1 << _FIELD) - 1
-    low_bit = np.int64(field | (field << _FIELD) | (field << (2 * _FIELD)))
-    above_low = np.int64((field - 1) | ((field - 1) << _FIELD) | ((field - 1) << (2 * _FIELD)))
-    masks = [np.int64(field << (_FIELD * axis)) for axis in range(3)]
     coarse = np.empty(len(triangles), bool)
+    field = (1 << _FIELD) - 1
+    fields = np.int64(field | (field << _FIELD) | (field << (2 * _FIELD)))
+    above_low = np.int64((field - 1) | ((field - 1) << _FIELD) | ((field - 1) << (2 * _FIELD)))
+    half = np.int64(sum(((1 << (_FIELD - 1)) - 1) << (_FIELD * a) for a in range(3)))
+    tops = np.int64(sum(1 << (_FIELD - 1 + _FIELD * a) for a in range(3)))
+    # Brings bits 0, 16 and 32 to 32, 33 and 34 (the other products land on distinct bits).
+    gather = np.int64((1 << 32) | (1 << 17) | (1 << 2))
     for begin in range(0, len(triangles), _CODE_CHUNK):
         rows = triangles[begin : begin + _CODE_CHUNK]
+        stop = begin + len(rows)
         first, second, third = code[rows[:, 0]], code[rows[:, 1]], code[rows[:, 2]]
         union = first | second
         union |= third
         np.bitwise_xor(second, first, out=second)
         np.bitwise_xor(third, first, out=third)
         differ = np.bitwise_or(second, third, out=second)
-        out = spans[begin : begin + len(rows)]
-        np.right_shift(union, _ON_INTEGER, out=first)
-        first &= 7
-        for axis in range(3):
-            first |= (differ & masks[axis] != 0).view(np.uint8) << np.uint8(axis)
-        out[:] = first
-        near[begin : begin + len(rows)] = (union >> _NEAR_BIT) & 1
-        coarse[begin : begin + len(rows)] = (differ & above_low) != 0
-    del low_bit
+        coarse[begin:stop] = (differ & above_low) != 0
+        # A field is non-zero when adding 2^15 - 1 to it sets its top bit (fields < 2^15).
+        differ &= fields
+        nonzero = differ + half
+        nonzero |= differ
+        nonzero &= tops
+        nonzero >>= _FIELD - 1
+        nonzero *= gather
+        nonzero >>= 32
+        nonzero |= union >> _ON_INTEGER
+        nonzero &= 7
+        spans[begin:stop] = nonzero
+        near[begin:stop] = (union >> _NEAR_BIT) & 1
     if occupied is None:
         return spans, None
     # Larger triangles are kept whatever their vertices (triangles_near): a box more than
