@@ -206,6 +206,17 @@ def _triangle_codes(coordinates, triangles, size, occupied):
     # the lowest differ; only those candidates get the exact extent test.
     candidates = np.flatnonzero(coarse & ~near)
     if len(candidates):
+        # Nor do the triangles whose vertices all lie beyond the grid on one side along
+        # an axis (clipped floors all -2, or all n + 1): they cross no segment of it.
+        corner = code[triangles[candidates]]
+        union = corner[:, 0] | corner[:, 1] | corner[:, 2]
+        common = corner[:, 0] & corner[:, 1] & corner[:, 2]
+        beyond = np.zeros(len(candidates), bool)
+        for axis in range(3):
+            beyond |= ((union >> (_FIELD * axis)) & field) == 0
+            beyond |= ((common >> (_FIELD * axis)) & field) == size[axis] + 3
+        candidates = candidates[~beyond]
+    if len(candidates):
         near[candidates] = _large(coordinates, triangles[candidates], BLOCK)
     return spans, near
 
@@ -479,9 +490,10 @@ def is_touched(keys: np.ndarray, hit_keys) -> np.ndarray:
     return hit_keys[position] == keys if len(hit_keys) else np.zeros(len(keys), bool)
 
 
-def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int):
-    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key)."""
-    coordinate = grid.coords(flat)[:, axis] + step
+def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int, *, coords: np.ndarray | None = None):
+    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key).
+    ``coords``: ``grid.coords(flat)``, when the caller has it (six calls share it)."""
+    coordinate = (grid.coords(flat) if coords is None else coords)[:, axis] + step
     valid = (coordinate >= 0) & (coordinate < grid.size[axis])
     neighbour = flat + step * grid.strides[axis]
     lower = np.minimum(flat, neighbour)
@@ -505,9 +517,10 @@ def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys
     across_resected = np.zeros(n, bool)
     across_remnant = np.zeros(n, bool)
     links_from, links_to = [], []
+    coords = grid.coords(barrier_flat)
     for axis in range(3):
         for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
             neighbour = np.where(valid, neighbour, 0)
             in_liver = valid & liver[neighbour]
             crossed = is_touched(key, hit_keys)

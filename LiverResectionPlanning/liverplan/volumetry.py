@@ -899,9 +899,10 @@ def multi_resection_volumes(
     chosen = np.zeros(len(barrier_flat), np.int64)
     votes, across = [], []
     links_from, links_to = [], []
+    coords = grid.coords(barrier_flat)
     for axis in range(3):
         for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
             neighbour = np.where(valid, neighbour, 0)
             in_liver = valid & liver[neighbour]
             crossed = is_touched(key, touched)
