@@ -4,9 +4,10 @@ The 512 x 512 x 300 label image at 0.8 mm of bench_volumetry (an ellipsoid liver
 1.79 l) with five tumours of 8 mm radius near its surface (along +x, -x, +y, -y, +z), each
 cut off by its own 200 x 200 plane mesh (neighbouring planes overlap inside the liver).
 Timed: the one-surface ``resection_volumes`` (grown from the first tumour),
-``multi_resection_volumes`` with that one surface, and with all five. Target (issue 12):
-five resections at most 1.5x the time of one. ``python benchmarks/bench_resections.py``
-prints the ratios.
+``multi_resection_volumes`` with that one surface, and with all five, each beside the
+baseline (the volumetry of bench_volumetry.BASELINE_COMMIT, same process, checked voxel
+for voxel). Target (issue 12): five resections at most 1.5x the time of one.
+``python benchmarks/bench_resections.py`` prints the ratios.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import SimpleITK as sitk
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "LiverResectionPlanning"))
 
-from bench_volumetry import SEMI_AXES, SIZE, SPACING, plane_patch  # noqa: E402
+from bench_volumetry import BASELINE_COMMIT, SEMI_AXES, SIZE, SPACING, baseline_volumetry, plane_patch  # noqa: E402
 
 from liverplan import volumetry  # noqa: E402
 
@@ -69,13 +70,7 @@ def _planes() -> list:
 def _scan_all(image, planes):
     """The scan conversion of the five planes alone, as multi_resection_volumes does it (on
     the liver's box, the triangles near the liver only)."""
-    from liverplan.barrier import (
-        as_triangle_mesh,
-        occupied_blocks,
-        surface_crossings,
-        to_index,
-        triangles_near,
-    )
+    from liverplan.barrier import as_triangle_mesh, occupied_blocks, surface_crossings, to_index
 
     array = sitk.GetArrayViewFromImage(image)
     box = volumetry._liver_box(array, 1)
@@ -88,7 +83,7 @@ def _scan_all(image, planes):
         occupied = occupied_blocks(crop, 1)
         for points, triangles in meshes:
             index = to_index(image, points) - offset
-            surface_crossings(index, triangles[triangles_near(index, triangles, occupied)], size)
+            surface_crossings(index, triangles, size, occupied=occupied)
 
     return scan
 
@@ -97,15 +92,35 @@ def stages():
     image = _label_image()
     planes = _planes()
     seed = [tuple(_tumour_centres()[0])]
+    baseline = baseline_volumetry()
+    five = [[i] for i in range(5)]
     return [
         ("resections: resection_volumes 512x512x300, 1 plane", lambda: volumetry.resection_volumes(image, planes[0], seeds=seed)),
         ("resections: multi_resection_volumes, 1 plane", lambda: volumetry.multi_resection_volumes(image, planes[:1], targets=[[0]])),
-        (
-            "resections: multi_resection_volumes, 5 planes",
-            lambda: volumetry.multi_resection_volumes(image, planes, targets=[[i] for i in range(5)]),
-        ),
+        ("resections: multi_resection_volumes, 5 planes", lambda: volumetry.multi_resection_volumes(image, planes, targets=five)),
         ("resections: scan conversion of the 5 planes alone", _scan_all(image, planes)),
+        (
+            f"resections: baseline ({BASELINE_COMMIT}) resection_volumes, 1 plane",
+            lambda: baseline.resection_volumes(image, planes[0], seeds=seed),
+        ),
+        (
+            f"resections: baseline ({BASELINE_COMMIT}) multi_resection_volumes, 1 plane",
+            lambda: baseline.multi_resection_volumes(image, planes[:1], targets=[[0]]),
+        ),
+        (
+            f"resections: baseline ({BASELINE_COMMIT}) multi_resection_volumes, 5 planes",
+            lambda: baseline.multi_resection_volumes(image, planes, targets=five),
+        ),
     ]
+
+
+def _same(result, baseline) -> bool:
+    return (
+        np.array_equal(result.membership, baseline.membership)
+        and result.resection_voxels == baseline.resection_voxels
+        and result.findings == baseline.findings
+        and (result.resected_voxels, result.barrier_voxels) == (baseline.resected_voxels, baseline.barrier_voxels)
+    )
 
 
 def main(repeat: int = 7) -> None:
@@ -115,6 +130,10 @@ def main(repeat: int = 7) -> None:
     named = stages()
     result = named[2][1]()
     print(f"overlap {result.overlap_ml:.1f} ml, findings {list(result.findings)}")
+    print(
+        "same voxels as the baseline (memberships, counts, findings): 1 plane "
+        f"{_same(named[1][1](), named[5][1]())}, 5 planes {_same(result, named[6][1]())}"
+    )
     for _, function in named:
         function()
     times = [[] for _ in named]
@@ -129,6 +148,12 @@ def main(repeat: int = 7) -> None:
     print(f"5 resections / 1 (resection_volumes): {rows[2][1] / rows[0][1]:.2f}x (target at most 1.5x)")
     print(f"5 resections / 1 (multi_resection_volumes): {rows[2][1] / rows[1][1]:.2f}x")
     print(f"scan conversion of the 5 planes: {rows[3][1] / rows[2][1]:.0%} of the 5-resection time")
+    print(
+        f"baseline: 5 resections / 1 (resection_volumes) {rows[6][1] / rows[4][1]:.2f}x, "
+        f"/ 1 (multi_resection_volumes) {rows[6][1] / rows[5][1]:.2f}x; "
+        f"today / baseline: 1 plane {rows[0][1] / rows[4][1]:.2f}x, multi 1 plane {rows[1][1] / rows[5][1]:.2f}x, "
+        f"5 planes {rows[2][1] / rows[6][1]:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -10,7 +10,10 @@
 the same phantom resampled from 1e6 to 8e7 voxels (same liver, same plane): the fixed
 cost (time above the bare growth at 1e6 voxels), the ratio to the bare SimpleITK
 ConnectedThreshold on the same image at each size, the scaling exponent k of time ~
-voxels^k, and the extra peak memory of a call (a fresh process per measurement).
+voxels^k, and the extra peak memory of a call (a fresh process per measurement). Each
+is measured beside the baseline: the volumetry of commit BASELINE_COMMIT, read from git
+and run in the same process, whose results are checked voxel for voxel against today's
+(on the phantoms and on liver-case-a's automatic plan).
 """
 
 from __future__ import annotations
@@ -132,6 +135,8 @@ def stages():
     def resection_volumes():
         return volumetry.resection_volumes(image, surface)
 
+    baseline = baseline_volumetry()
+
     # Margins: 200 x 200 surface, tumour of 4,092 triangles (66 meridians x 33 parallels).
     tumour = phantom.sphere_mesh(TUMOUR_CENTRE, TUMOUR_RADIUS, resolution=66)
     near_surface = plane_patch(TUMOUR_CENTRE + (TUMOUR_RADIUS + 5.0) * normal, normal, 100.0, 200)
@@ -155,10 +160,18 @@ def stages():
         ("volumetry: bare sitk.ConnectedThreshold 512x512x300", bare_connected_threshold),
         ("volumetry: resection_volumes 512x512x300, 200x200 plane", resection_volumes),
         (
+            f"volumetry: baseline ({BASELINE_COMMIT}) resection_volumes 512x512x300",
+            lambda: baseline.resection_volumes(image, surface),
+        ),
+        (
             "volumetry: bare sitk.ConnectedThreshold, 1e6 voxels",
             lambda: sitk.ConnectedThreshold(small, seedList=[small_seed], lower=1, upper=2),
         ),
         ("volumetry: resection_volumes 1e6 voxels, 200x200 plane", lambda: volumetry.resection_volumes(small, surface)),
+        (
+            f"volumetry: baseline ({BASELINE_COMMIT}) resection_volumes 1e6 voxels",
+            lambda: baseline.resection_volumes(small, surface),
+        ),
         (f"margins: vtkImplicitPolyDataDistance 40k points vs {triangles} triangles", implicit_distance),
         (f"margins: safety_margins 200x200 vs {triangles} triangles", safety_margins),
         (f"margins: margin_map 200x200 vs {triangles} triangles", margin_map),
@@ -172,6 +185,10 @@ def stages():
             (
                 "volumetry: resection_volumes liver-case-a 1 mm, 200x200 plane",
                 lambda: volumetry.resection_volumes(label, cut, tumours=case.tumours),
+            ),
+            (
+                f"volumetry: baseline ({BASELINE_COMMIT}) resection_volumes liver-case-a 1 mm",
+                lambda: baseline.resection_volumes(label, cut, tumours=case.tumours),
             ),
             (
                 "margins: safety_margins liver-case-a, 200x200 plane clipped to the liver",
@@ -204,32 +221,91 @@ def _interleaved(functions, repeat: int) -> list[float]:
     return [float(np.median(row)) for row in times]
 
 
+def same_voxels(result, baseline) -> bool:
+    """The two results agree voxel for voxel (masks) and in every count and warning."""
+    return (
+        (result.resected_voxels, result.remnant_voxels, result.total_voxels, result.barrier_voxels)
+        == (baseline.resected_voxels, baseline.remnant_voxels, baseline.total_voxels, baseline.barrier_voxels)
+        and tuple(result.warnings) == tuple(baseline.warnings)
+        and np.array_equal(sitk.GetArrayViewFromImage(result.resected_mask), sitk.GetArrayViewFromImage(baseline.resected_mask))
+        and np.array_equal(sitk.GetArrayViewFromImage(result.remnant_mask), sitk.GetArrayViewFromImage(baseline.remnant_mask))
+    )
+
+
 def scaling(sizes=(1e6, 3e6, 1e7, 3e7, 8e7), repeat: int = 7) -> None:
-    """Volumetry against the bare growth on the same image, from 1e6 to 8e7 voxels."""
+    """Volumetry against the bare growth and the baseline volumetry on the same image,
+    from 1e6 to 8e7 voxels (runs interleaved)."""
     surface = cut_plane()
+    baseline = baseline_volumetry()
     rows = []
     for voxels in sizes:
         image = scaled_label_image(voxels)
         seed = image.TransformPhysicalPointToIndex(tuple(TUMOUR_CENTRE))
-        ours, bare = _interleaved(
+        same = same_voxels(volumetry.resection_volumes(image, surface), baseline.resection_volumes(image, surface))
+        ours, bare, before = _interleaved(
             [
                 lambda image=image: volumetry.resection_volumes(image, surface),
                 lambda image=image, seed=seed: sitk.ConnectedThreshold(image, seedList=[seed], lower=1, upper=2),
+                lambda image=image: baseline.resection_volumes(image, surface),
             ],
             repeat if voxels < 5e7 else max(3, repeat // 2),
         )
         count = int(np.prod(image.GetSize()))
-        rows.append((count, ours, bare))
+        rows.append((count, ours, bare, before))
         print(
             f"{count:>11,} voxels {image.GetSize()}: resection_volumes {1000 * ours:8.1f} ms, bare "
-            f"ConnectedThreshold {1000 * bare:8.1f} ms, ratio {ours / bare:5.2f}x, above it {1000 * (ours - bare):7.1f} ms",
+            f"ConnectedThreshold {1000 * bare:8.1f} ms, ratio {ours / bare:5.2f}x, above it {1000 * (ours - bare):7.1f} ms; "
+            f"baseline {1000 * before:8.1f} ms ({before / bare:5.2f}x bare); same voxels as the baseline: {same}",
             flush=True,
         )
-    counts, ours, bare = (np.array(column, dtype=float) for column in zip(*rows))
+    counts, ours, bare, before = (np.array(column, dtype=float) for column in zip(*rows))
     k = np.polyfit(np.log(counts), np.log(ours), 1)[0]
     k_bare = np.polyfit(np.log(counts), np.log(bare), 1)[0]
-    print(f"fixed cost (above the bare growth at {int(counts[0]):,} voxels): {1000 * (ours[0] - bare[0]):.1f} ms (target <= 10 ms)")
-    print(f"scaling: resection_volumes ~ voxels^{k:.2f} (target k <= 1); bare ConnectedThreshold ~ voxels^{k_bare:.2f}")
+    k_before = np.polyfit(np.log(counts), np.log(before), 1)[0]
+    print(
+        f"fixed cost (above the bare growth at {int(counts[0]):,} voxels): {1000 * (ours[0] - bare[0]):.1f} ms "
+        f"(target <= 10 ms); baseline {1000 * (before[0] - bare[0]):.1f} ms"
+    )
+    print(
+        f"scaling: resection_volumes ~ voxels^{k:.2f} (target k <= 1); bare ConnectedThreshold ~ voxels^{k_bare:.2f}; "
+        f"baseline ~ voxels^{k_before:.2f}"
+    )
+
+
+def real_case(repeat: int = 7) -> None:
+    """liver-case-a: the volumetry of the automatic plan's surface mesh (1 mm, with its
+    skirt), through the shared case labelmap as plan_resection calls it, against the
+    baseline on the same mesh and image; and the voxel-for-voxel check."""
+    case_dir = _case_dir()
+    if case_dir is None:
+        print("liver-case-a not found (set LIVERPLAN_DATA): real-case check skipped")
+        return
+    import logging
+
+    from liverplan.plan import plan_resection
+
+    logging.disable(logging.WARNING)
+    baseline = baseline_volumetry()
+    case = io.read_case(case_dir)
+    plan = plan_resection(case)
+    label = volumetry.case_labelmap(case, plan.parameters.spacing_mm)
+    mesh = plan.surface_mesh
+    ours = volumetry.resection_volumes(label, mesh, tumours=case.tumours)
+    before = baseline.resection_volumes(label, mesh, tumours=case.tumours)
+    new, old = _interleaved(
+        [
+            lambda: volumetry.resection_volumes(label, mesh, tumours=case.tumours),
+            lambda: baseline.resection_volumes(label, mesh, tumours=case.tumours),
+        ],
+        repeat,
+    )
+    print(
+        f"liver-case-a, automatic plan, {label.GetSize()} at {label.GetSpacing()[0]:.1f} mm, "
+        f"{mesh.GetNumberOfPolys():,} triangles: resected {ours.resected_ml:.2f} ml of {ours.total_ml:.2f} ml "
+        f"({ours.resected_voxels:,} voxels, {ours.barrier_voxels:,} barrier voxels); same voxels as the baseline: "
+        f"{same_voxels(ours, before)}; resection_volumes {1000 * new:.1f} ms, baseline {1000 * old:.1f} ms "
+        f"({old / new:.2f}x)"
+    )
 
 
 _MEMORY_CHILD = """
@@ -239,6 +315,8 @@ import numpy as np, SimpleITK as sitk
 import bench_volumetry as bench
 from liverplan import volumetry
 mode, voxels = sys.argv[1], float(sys.argv[2])
+if mode.startswith("baseline"):
+    volumetry = bench.baseline_volumetry()
 image = bench.scaled_label_image(voxels)
 surface = bench.cut_plane()
 seed = image.TransformPhysicalPointToIndex(tuple(bench.TUMOUR_CENTRE))
@@ -246,7 +324,7 @@ def call():
     if mode == "bare":
         return sitk.ConnectedThreshold(image, seedList=[seed], lower=1, upper=2)
     result = volumetry.resection_volumes(image, surface)
-    if mode == "masks":
+    if mode.endswith("masks"):
         result.resected_mask, result.remnant_mask
     return result
 call()
@@ -271,6 +349,8 @@ def memory(voxels: float = float(np.prod(SIZE))) -> None:
         ("bare", "bare ConnectedThreshold (its output image)"),
         ("numbers", "resection_volumes, result kept, masks not read"),
         ("masks", "resection_volumes, both full-size masks read"),
+        ("baseline", "baseline resection_volumes, result kept, masks not read"),
+        ("baseline masks", "baseline resection_volumes, both full-size masks read"),
     ):
         output = subprocess.run(
             [sys.executable, "-c", code, mode, str(voxels)], capture_output=True, text=True, env=env, check=True
@@ -285,6 +365,7 @@ def main(argv=None) -> None:
     parser.add_argument("--no-memory", action="store_true")
     args = parser.parse_args(argv)
     scaling(repeat=args.repeat)
+    real_case(repeat=args.repeat)
     if not args.no_memory:
         memory()
 
