@@ -34,8 +34,11 @@ _OTHER_AXES = ((1, 2), (2, 0), (0, 1))
 _BARYCENTRIC_SLACK = 1e-9
 #: A crossing this close (in voxels) to a voxel centre is on that centre.
 _ON_CENTRE = 1e-9
-#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory.
-_CHUNK = 2_000_000
+#: Edge (voxels) of the blocks of :func:`occupied_blocks`.
+BLOCK = 4
+#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory (and to
+#: let the allocator reuse the buffers).
+_CHUNK = 200_000
 
 
 class SurfaceCrossings(NamedTuple):
@@ -117,7 +120,8 @@ def surface_crossings(
     for axis, (b, c) in enumerate(_OTHER_AXES):
         both = (1 << b) | (1 << c)
         kept = np.flatnonzero(((spans & both) == both) & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
-        results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1))
+        columns = None if occupied is None else _block_columns(occupied, axis, b, c)
+        results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1, columns))
     return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
 
 
@@ -239,9 +243,45 @@ def _lines(low, high, slack, count):
     )
 
 
-def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
+def _block_columns(occupied, axis, b, c):
+    """Running counts of the occupied blocks along ``axis``: (n_a + 1, n_b, n_c) int32
+    over the block grid in (axis, b, c) order (a column's count between two block rows is
+    a difference)."""
+    ordered = occupied.transpose(2 - axis, 2 - b, 2 - c)  # numpy's (k, j, i) -> (a, b, c)
+    counts = np.zeros((ordered.shape[0] + 1,) + ordered.shape[1:], np.int32)
+    np.cumsum(ordered, axis=0, out=counts[1:])
+    return counts
+
+
+def _near_liver(columns, low_a, high_a, block_b, block_c):
+    """Per (triangle, block of lattice lines) pair: an occupied block in that column
+    within 2 voxels, along the lines, of the triangle's extent ``[low_a, high_a]``. A
+    crossing there touches segments with ends within 1.5 voxels of it: the lines of the
+    other pairs touch no liver segment."""
+    n_a, n_c = columns.shape[0] - 1, columns.shape[2]
+    first = np.clip(np.floor((low_a - 2.0) * (1.0 / BLOCK)), 0, n_a).astype(np.int64)
+    last = np.clip(np.floor((high_a + 2.0) * (1.0 / BLOCK)) + 1, 0, n_a).astype(np.int64)
+    column = block_b * n_c + block_c
+    flat = columns.reshape(n_a + 1, -1)
+    return flat[last, column] > flat[first, column]
+
+
+def _enumerate(counts):
+    """For items with ``counts`` each: (item of each slot, rank of the slot in its item)."""
+    item = np.repeat(np.arange(len(counts)), counts)
+    rank = np.arange(len(item)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return item, rank
+
+
+#: A triangle spanning more lattice lines than this along an axis has its lines taken by
+#: blocks of BLOCK x BLOCK lines, those meeting no liver block dropped first.
+_MANY_LINES = BLOCK * BLOCK
+
+
+def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=None):
     pa, pb, pc = corners[axis][:, kept], corners[b][:, kept], corners[c][:, kept]  # (3 vertices, kept)
     min_b, max_b, min_c, max_c = low[b, kept], high[b, kept], low[c, kept], high[c, kept]
+    min_a, max_a = low[axis, kept], high[axis, kept]
     e1b, e1c = pb[1] - pb[0], pc[1] - pc[0]
     e2b, e2c = pb[2] - pb[0], pc[2] - pc[0]
     area = e1b * e2c - e1c * e2b
@@ -254,20 +294,9 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
     count_c = high_c[kept] - low_c[kept] + 1
     counts = (high_b[kept] - low_b[kept] + 1) * count_c
     outputs = []
-    ends = np.cumsum(counts)
-    start = 0
-    while start < len(kept):
-        # Chunks of whole triangles holding about _CHUNK candidate lines.
-        base = ends[start - 1] if start else 0
-        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
-        chunk = kept[start:stop]
-        chunk_counts = counts[start:stop]
-        tri = np.repeat(np.arange(len(chunk)), chunk_counts)
-        offset = np.arange(len(tri)) - np.repeat(np.cumsum(chunk_counts) - chunk_counts, chunk_counts)
-        nc = count_c[start:stop][tri]
-        t_ids = chunk[tri]
-        line_b = low_b[t_ids] + offset // nc
-        line_c = low_c[t_ids] + offset % nc
+
+    def crossings_of(t_ids, line_b, line_c):
+        """The crossings of (triangle, lattice line) pairs: barycentric test and interpolation."""
         qb = line_b - pb[0, t_ids]
         qc = line_c - pc[0, t_ids]
         inv = 1.0 / area[t_ids]
@@ -289,9 +318,39 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
         index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
         marked = np.empty((len(index), 3), dtype=np.int64)
         marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
-        outputs.append(
-            (np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked)
-        )
+        outputs.append((np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked))
+
+    if columns is not None:
+        many = counts > _MANY_LINES
+        big, kept, count_c, counts = kept[many], kept[~many], count_c[~many], counts[~many]
+        if len(big):
+            # Blocks of lines first: a skirt's large triangles span many lines off the liver.
+            first_b, first_c = low_b[big] // BLOCK, low_c[big] // BLOCK
+            blocks_c = high_c[big] // BLOCK - first_c + 1
+            item, rank = _enumerate((high_b[big] // BLOCK - first_b + 1) * blocks_c)
+            block_b = first_b[item] + rank // blocks_c[item]
+            block_c = first_c[item] + rank % blocks_c[item]
+            t_ids = big[item]
+            close = _near_liver(columns, min_a[t_ids], max_a[t_ids], block_b, block_c)
+            t_ids, block_b, block_c = t_ids[close], block_b[close], block_c[close]
+            # The lines of each kept block within the triangle's range.
+            start_b = np.maximum(block_b * BLOCK, low_b[t_ids])
+            start_c = np.maximum(block_c * BLOCK, low_c[t_ids])
+            span_c = np.minimum(block_c * BLOCK + BLOCK - 1, high_c[t_ids]) - start_c + 1
+            span_b = np.minimum(block_b * BLOCK + BLOCK - 1, high_b[t_ids]) - start_b + 1
+            item, rank = _enumerate(span_b * span_c)
+            crossings_of(t_ids[item], start_b[item] + rank // span_c[item], start_c[item] + rank % span_c[item])
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(kept):
+        # Chunks of whole triangles holding about _CHUNK candidate lines.
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
+        chunk = kept[start:stop]
+        tri, offset = _enumerate(counts[start:stop])
+        nc = count_c[start:stop][tri]
+        t_ids = chunk[tri]
+        crossings_of(t_ids, low_b[t_ids] + offset // nc, low_c[t_ids] + offset % nc)
         start = stop
     if not outputs:
         return (
@@ -302,10 +361,6 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
             np.zeros((0, 3), np.int64),
         )
     return tuple(np.concatenate([o[k] for o in outputs]) for k in range(5))
-
-
-#: Edge (voxels) of the blocks of :func:`occupied_blocks`.
-BLOCK = 4
 
 
 def to_index(image: sitk.Image, points: np.ndarray) -> np.ndarray:

@@ -177,6 +177,40 @@ def case_labelmap(case, spacing_mm=None) -> sitk.Image:
 _shared_labels: dict = {}
 
 
+def _case_voxels(liver_label, crop, reference, tumours, liver_value, box):
+    """What resection_volumes reads of the case on the liver box, whatever the surface:
+    (liver flags, largest label, tumour ids, their flat indices, occupied blocks, liver
+    voxel count), all read-only. Kept with a shared case labelmap while its tumour meshes
+    are unchanged (object and modification time), so a re-evaluation makes no pass over
+    the box for them."""
+    entry = _shared_labels.get(id(liver_label))
+    cacheable = entry is not None and entry[0] is liver_label and (
+        tumours is None or isinstance(tumours, (list, tuple, vtk.vtkPolyData))
+    )
+    if cacheable:
+        meshes = [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours or ())
+        key = ("case voxels", liver_value, tuple((id(m), m.GetMTime() if isinstance(m, vtk.vtkPolyData) else None) for m in meshes))
+        found = entry[1].get(key)
+        if found is not None and all(a is b for a, b in zip(found[0], meshes)):
+            return found[1]
+    liver = crop.ravel() >= liver_value
+    largest_label = int(crop.max())
+    tumour_ids = _tumour_voxels(crop, reference, tumours, liver, liver_value, largest_label + 1, liver_label, box)
+    voxels = (
+        liver,
+        largest_label,
+        tumour_ids,
+        np.flatnonzero(tumour_ids),
+        occupied_blocks(crop, liver_value),
+        int(np.count_nonzero(liver)),
+    )
+    if cacheable:
+        for array in (voxels[0], voxels[2], voxels[3]):
+            array.setflags(write=False)
+        entry[1][key] = (meshes, voxels)  # holds the meshes: their ids are not reused meanwhile
+    return voxels
+
+
 def _cached_liver_box(liver_label: sitk.Image, array: np.ndarray, liver_value: int):
     entry = _shared_labels.get(id(liver_label))
     if entry is None or entry[0] is not liver_label:
@@ -420,18 +454,16 @@ def resection_volumes(
     # the sides and the leak check read no other (barrier.triangles_near).
     coordinates -= offset[:, None]
     index_points = coordinates.T
-    crossings = surface_crossings(
-        index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied_blocks(crop, liver_value)
+    liver, largest_label, tumour_ids, tumour_flat, occupied, total_voxels = _case_voxels(
+        liver_label, crop, reference, tumours, liver_value, box
     )
-
-    liver = crop.ravel() >= liver_value
-    largest_label = int(crop.max())
     first_mesh_id = largest_label + 1
-    tumour_ids = _tumour_voxels(crop, reference, tumours, liver, liver_value, first_mesh_id, liver_label, box)
+    crossings = surface_crossings(index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied)
+    # Work near the surface only: the marked voxels in the liver, not a pass over the box.
+    marked = grid.flat(crossings.marked)
+    barrier_flat = np.unique(marked[liver[marked]])
     barrier = np.zeros(liver.size, bool)
-    barrier[grid.flat(crossings.marked)] = True
-    barrier &= liver
-    barrier_flat = np.flatnonzero(barrier)
+    barrier[barrier_flat] = True
     if len(barrier_flat) == 0:
         raise ResectionLeakError(
             "the resection surface does not pass through the liver: no volume can be separated; "
@@ -451,7 +483,9 @@ def resection_volumes(
         grown = regions.grow(seed_flat)
         groups = [seed_flat]
     else:
-        grown, seed_flat, groups = _grow_from_tumours(regions, tumour_ids, barrier, grid, reseed=cut is None)
+        grown, seed_flat, groups = _grow_from_tumours(
+            regions, tumour_ids, barrier, grid, reseed=cut is None, tumour_flat=tumour_flat
+        )
 
     on_surface = np.isin(barrier_flat, grid.flat(crossings.marked[crossings.on_centre]))
     resected_barrier, conflicts = assign_sides(
@@ -468,7 +502,6 @@ def resection_volumes(
     # 0 outside the liver, 1 remnant, 2 resected: both masks from one crop-sized array.
     codes = liver.view(np.uint8) + resected.view(np.uint8)
     codes.shape = crop.shape
-    total_voxels = int(np.count_nonzero(liver))
     resected_voxels = int(np.count_nonzero(resected))
     remnant_voxels = total_voxels - resected_voxels
     voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
@@ -483,8 +516,8 @@ def resection_volumes(
             f"{conflicts} barrier voxels touch both sides without the surface between them (the surface edge "
             "passes within a voxel of the parenchyma); they were given to the majority side"
         )
-    missing_tumour = (tumour_ids > 0) & ~resected
-    tumour_in_remnant_ml = int(missing_tumour.sum()) * voxel_ml
+    missing_tumour = tumour_flat[~resected[tumour_flat]]
+    tumour_in_remnant_ml = len(missing_tumour) * voxel_ml
     if cut is not None:
         identifier, voxel = cut
         point = index_to_physical(reference, grid.coords(np.array([voxel])).astype(float))[0]
@@ -494,7 +527,7 @@ def resection_volumes(
             f"(near {_mm(point)}): {tumour_in_remnant_ml:.2f} ml of tumour lie on the remnant side. The plan is "
             "not valid: move the surface outside the tumour",
         )
-    elif missing_tumour.any():
+    elif len(missing_tumour):
         names = sorted(
             {_tumour_name(int(i), first_mesh_id, liver_value) for i in np.unique(tumour_ids[missing_tumour])}
         )
@@ -514,7 +547,7 @@ def resection_volumes(
         codes,
         resected_voxels=resected_voxels,
         total_voxels=total_voxels,
-        tumour_voxels=int(np.count_nonzero(tumour_ids)),
+        tumour_voxels=len(tumour_flat),
         seeds_used=index_to_physical(liver_label, grid.coords(seed_flat) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),
@@ -593,12 +626,12 @@ Volumetry.resected_mask = _MaskField("resected_mask")
 Volumetry.remnant_mask = _MaskField("remnant_mask")
 
 
-def _grow_from_tumours(regions, tumour_ids, barrier, grid, *, reseed: bool):
+def _grow_from_tumours(regions, tumour_ids, barrier, grid, *, reseed: bool, tumour_flat=None):
     """Growth from every tumour: one seed per tumour (its voxel nearest to its centroid),
     then, when ``reseed`` (no tumour is cut), the tumour voxels the growth missed (tumour
     islands joined to the rest only across the surface)."""
-    candidates = (tumour_ids > 0) & ~barrier
-    flat = np.flatnonzero(candidates)
+    flat = np.flatnonzero(tumour_ids) if tumour_flat is None else tumour_flat
+    flat = flat[~barrier[flat]]
     if len(flat) == 0:
         raise InputError(
             "no tumour to start the growth from: the label image has no tumour label (values above the "

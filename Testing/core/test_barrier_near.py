@@ -103,13 +103,18 @@ def test_masks_are_images_built_once_on_first_read():
 
 
 @pytest.mark.parametrize("kind", ["small", "large"])
-def test_scan_of_the_near_triangles_in_one_pass_is_row_for_row_the_two_step_scan(kind):
-    # surface_crossings(occupied=...) decides the near triangles and the lattice lines from
-    # integer codes per vertex; oracle: triangles_near, then the scan of the kept rows.
+def test_scan_of_the_near_triangles_in_one_pass_keeps_every_crossing_of_a_liver_segment(kind):
+    # surface_crossings(occupied=...) decides the near triangles and their lattice lines
+    # from integer codes per vertex, and takes the lines of large triangles by blocks
+    # (dropping those far from liver blocks). Oracle: the scan of the whole mesh,
+    # restricted to the segments with a liver end, as in the test above.
     rng = np.random.default_rng(11 if kind == "small" else 12)
     size = np.array([30, 26, 22])
     k, j, i = np.meshgrid(*(np.arange(n) for n in size[::-1]), indexing="ij")
     labels = ((((i - 12) / 9.0) ** 2 + ((j - 13) / 6.0) ** 2 + ((k - 9) / 5.0) ** 2) <= 1).astype(np.uint8)
+    labels[2:4, 20:22, 25:27] = 2
+    liver = labels.ravel() >= 1
+    grid = barrier.VoxelGrid(size)
     occupied = barrier.occupied_blocks(labels, 1)
     points, triangles = _mesh(rng, kind)
     points[::11] = np.round(points[::11] * 2) / 2  # vertices on lattice lines and half-way
@@ -118,13 +123,23 @@ def test_scan_of_the_near_triangles_in_one_pass_is_row_for_row_the_two_step_scan
     points = np.concatenate([points, far])
     triangles = np.concatenate([triangles, len(points) - len(far) + rng.integers(0, len(far), (40, 3))])
     for flip in (False, True):
-        expected = barrier.surface_crossings(
-            points, triangles[barrier.triangles_near(points, triangles, occupied)], size, flip=flip
-        )
+        whole = barrier.surface_crossings(points, triangles, size, flip=flip)
         found = barrier.surface_crossings(points, triangles, size, flip=flip, occupied=occupied)
-        assert len(found.axis) > 0
-        for field, value in zip(expected._fields, expected):
-            assert np.array_equal(getattr(found, field), value), field
+        assert 0 < len(found.axis) and (kind == "small" or len(found.axis) < len(whole.axis))
+        expected_keys, expected_sums = _segments_with_a_liver_end(whole, grid, liver)
+        keys, sums = _segments_with_a_liver_end(found, grid, liver)
+        assert np.array_equal(keys, expected_keys) and np.array_equal(sums, expected_sums)
+        for subset in (slice(None), "centre"):
+            rows_whole = whole.on_centre if subset == "centre" else slice(None)
+            rows_found = found.on_centre if subset == "centre" else slice(None)
+            marked = np.unique(grid.flat(whole.marked[rows_whole]))
+            marked_found = np.unique(grid.flat(found.marked[rows_found]))
+            assert np.array_equal(marked[liver[marked]], marked_found[liver[marked_found]])
+        # Every crossing kept is one of the whole scan's (same point, sign, marked voxel).
+        def rows(c):
+            return {(int(a), *np.round(x, 12), int(s), *m) for a, x, s, m in zip(c.axis, c.index, c.sign, c.marked)}
+
+        assert rows(found) <= rows(whole)
 
 
 def test_segment_set_membership_matches_the_sorted_keys():
