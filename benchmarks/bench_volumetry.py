@@ -364,6 +364,9 @@ def main(argv=None) -> None:
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--no-memory", action="store_true")
     args = parser.parse_args(argv)
+    import logging
+
+    logging.disable(logging.WARNING)  # the phantom's warning, once per call
     scaling(repeat=args.repeat)
     real_case(repeat=args.repeat)
     if not args.no_memory:
