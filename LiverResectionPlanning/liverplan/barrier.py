@@ -418,12 +418,23 @@ def triangles_near(index_points: np.ndarray, triangles: np.ndarray, occupied: np
     return np.flatnonzero(keep | _large(coordinates, triangles, block))
 
 
+#: The last read-only occupancy given to :func:`_vertex_near` and its dilation (the
+#: surfaces of one call, or the calls on one shared case labelmap, use the same array).
+_last_dilation: list = [None, None]
+
+
 def _vertex_near(coordinates: np.ndarray, occupied: np.ndarray, block: int = BLOCK) -> np.ndarray:
     """Per vertex ((3, n) index coordinates): in or next to an occupied block."""
     from scipy import ndimage
 
-    # Blocks in or next to an occupied one, with a border of one block around the grid.
-    near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+    reusable = block == BLOCK and not occupied.flags.writeable
+    if reusable and _last_dilation[0] is occupied:
+        near = _last_dilation[1]
+    else:
+        # Blocks in or next to an occupied one, with a border of one block around the grid.
+        near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+        if reusable:
+            _last_dilation[:] = [occupied, near]
     n_k, n_j, n_i = near.shape
     cell = np.floor(coordinates * (1.0 / block)).astype(np.int64) + 1
     for axis, count in enumerate((n_i, n_j, n_k)):

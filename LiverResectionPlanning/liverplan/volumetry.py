@@ -205,7 +205,7 @@ def _case_voxels(liver_label, crop, reference, tumours, liver_value, box):
         int(np.count_nonzero(liver)),
     )
     if cacheable:
-        for array in (voxels[0], voxels[2], voxels[3]):
+        for array in (voxels[0], voxels[2], voxels[3], voxels[4]):
             array.setflags(write=False)
         entry[1][key] = (meshes, voxels)  # holds the meshes: their ids are not reused meanwhile
     return voxels
@@ -859,6 +859,7 @@ def multi_resection_volumes(
     crossings, keys, sums = [], [], []
     barrier = np.zeros(liver.size, bool)
     occupied = occupied_blocks(crop, liver_value)
+    occupied.setflags(write=False)  # one dilation for every surface (barrier._vertex_near)
     for number, surface in enumerate(surfaces):
         points, triangles = extend_edges(*as_triangle_mesh(surface), float(edge_extension_mm))
         coordinates = np.ascontiguousarray(to_index(liver_label, points).T)  # (3, n), as resection_volumes
