@@ -19,6 +19,7 @@ import numpy as np
 import SimpleITK as sitk
 import vtk
 
+from ..errors import InputError
 from .distance import triangle_mesh
 from .geometry import index_to_physical_matrix, physical_to_index
 
@@ -33,8 +34,11 @@ _OTHER_AXES = ((1, 2), (2, 0), (0, 1))
 _BARYCENTRIC_SLACK = 1e-9
 #: A crossing this close (in voxels) to a voxel centre is on that centre.
 _ON_CENTRE = 1e-9
-#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory.
-_CHUNK = 2_000_000
+#: Edge (voxels) of the blocks of :func:`occupied_blocks`.
+BLOCK = 4
+#: Candidate (triangle, lattice line) pairs evaluated at once, to bound memory (and to
+#: let the allocator reuse the buffers).
+_CHUNK = 200_000
 
 
 class SurfaceCrossings(NamedTuple):
@@ -71,7 +75,7 @@ def as_triangle_mesh(surface) -> tuple[np.ndarray, np.ndarray]:
 
 
 def surface_crossings(
-    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False
+    index_points: np.ndarray, triangles: np.ndarray, size, *, flip: bool = False, occupied=None
 ) -> SurfaceCrossings:
     """Scan-convert triangles along the three index axes of a grid.
 
@@ -92,28 +96,143 @@ def surface_crossings(
     flip : bool
         The index-to-physical map mirrors (negative determinant): flip the signs so that
         they refer to the physical normal.
+    occupied : (K, J, I) bool ndarray, optional
+        Blocks of :data:`BLOCK`^3 voxels holding liver (:func:`occupied_blocks`): scan
+        only the triangles :func:`triangles_near` keeps. The result is that of
+        ``surface_crossings(index_points, triangles[triangles_near(...)], size)``, row for
+        row, without a pass of floating-point work over the whole mesh.
     """
     size = np.asarray(size, dtype=np.int64)
-    # (coordinate, vertex, triangle): every per-triangle quantity below is a contiguous
-    # 1D array (reductions over a length-3 axis are several times slower in numpy).
-    corners = np.ascontiguousarray(index_points.T)[:, triangles.T]
-    low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, m) triangle boxes
+    coordinates = np.ascontiguousarray(np.asarray(index_points, dtype=np.float64).T)  # (3, n)
+    spans, near = _triangle_codes(coordinates, triangles, size, occupied)
+    # A triangle can only cross the lattice lines along axis a if its box holds an integer
+    # coordinate along both other axes (spans); most small triangles hold no line.
+    two_axes = (spans > 2) & (spans != 4)  # {3, 5, 6, 7}: at least two of the three bits
+    useful = np.flatnonzero(two_axes if near is None else two_axes & near)
+    # (coordinate, vertex, triangle) of the useful triangles only: every per-triangle
+    # quantity below is a contiguous 1D array (reductions over a length-3 axis are
+    # several times slower in numpy).
+    corners = coordinates[:, triangles[useful].T]
+    low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, u) triangle boxes
     high = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
-    # Cheap rejection first: a triangle can only cross the lattice lines along axis a if
-    # its box holds an integer coordinate of the grid along both other axes. The slack
-    # bounds the exact test's (1e-9 x an edge's L1 length in the projection, at most twice
-    # the largest box extent), so no triangle the exact test keeps is dropped. Most small
-    # triangles hold no line.
-    bound = 2e-9 * float((high - low).max(initial=0.0)) + 1e-12
-    has_line = [
-        np.floor(np.minimum(high[x] + bound, size[x] - 1)) >= np.ceil(np.maximum(low[x] - bound, 0))
-        for x in range(3)
-    ]
+    spans = spans[useful]
     results = []
     for axis, (b, c) in enumerate(_OTHER_AXES):
-        kept = np.flatnonzero(has_line[b] & has_line[c] & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
-        results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1))
+        both = (1 << b) | (1 << c)
+        kept = np.flatnonzero(((spans & both) == both) & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
+        columns = None if occupied is None else _block_columns(occupied, axis, b, c)
+        results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1, columns))
     return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
+
+
+#: Bit fields of the per-vertex codes of :func:`_triangle_codes`: 16 bits of the clipped
+#: floor per axis, then one bit per axis for "within the slack of an integer", then
+#: "in or next to an occupied block".
+_FIELD = 16
+_ON_INTEGER = 3 * _FIELD
+_NEAR_BIT = _ON_INTEGER + 3
+#: Triangles per chunk of :func:`_triangle_codes`.
+_CODE_CHUNK = 8192
+
+
+def _triangle_codes(coordinates, triangles, size, occupied):
+    """Per triangle: the axes along which its box holds an integer coordinate (bit x of
+    ``spans``, with the slack of the exact test), and (when ``occupied`` is given) whether
+    :func:`triangles_near` keeps it.
+
+    One int64 code per vertex packs its floor along each axis (clipped to [-2, n + 1]: a
+    triangle whose clipped floors agree where the true ones do not lies more than a voxel
+    outside the grid along that axis and crosses no segment of it), a flag for a
+    coordinate within the slack of an integer, and whether the vertex is in or next to an
+    occupied block. A triangle's box holds an integer along x exactly when its vertices'
+    floors differ or one lies within the slack of an integer: three gathers of codes and
+    a few integer operations per triangle decide it.
+    """
+    if len(triangles) == 0 or coordinates.shape[1] == 0:
+        return np.zeros(len(triangles), np.int64), (None if occupied is None else np.zeros(len(triangles), bool))
+    if np.any(size + 4 >= 1 << (_FIELD - 1)):
+        raise InputError(
+            f"the label grid has {size.max()} voxels along an axis: at most {(1 << (_FIELD - 1)) - 5} are supported"
+        )
+    # The slack is twice the exact test's (1e-9 x an edge's L1 length in the projection,
+    # at most twice the largest box extent, itself at most the whole mesh's extent, plus
+    # 1e-12), so no triangle the exact test keeps is dropped, rounding included.
+    extent = float((coordinates.max(axis=1) - coordinates.min(axis=1)).max())
+    bound = 4e-9 * extent + 2e-11
+    floor = np.floor(coordinates)  # (3, n)
+    fraction = coordinates - floor  # exact
+    on_integer = (fraction <= bound) | (fraction >= 1.0 - bound)
+    clipped = np.clip(floor, -2.0, (size + 1)[:, None].astype(np.float64)).astype(np.int64)
+    clipped += 2
+    clipped <<= np.array([[0], [_FIELD], [2 * _FIELD]], np.int64)
+    code = clipped[0] | clipped[1] | clipped[2]
+    code |= (on_integer.astype(np.int64) << np.arange(_ON_INTEGER, _ON_INTEGER + 3, dtype=np.int64)[:, None]).sum(axis=0)
+    if occupied is not None:
+        code |= _vertex_near(coordinates, occupied).astype(np.int64) << _NEAR_BIT
+    # Chunks of triangles small enough for the allocator to reuse their buffers (no fresh
+    # pages per call) and for the cache to hold them.
+    spans = np.empty(len(triangles), np.uint8)
+    near = np.empty(len(triangles), bool)
+    coarse = np.empty(len(triangles), bool)
+    field = (1 << _FIELD) - 1
+    fields = np.int64(field | (field << _FIELD) | (field << (2 * _FIELD)))
+    above_low = np.int64((field - 1) | ((field - 1) << _FIELD) | ((field - 1) << (2 * _FIELD)))
+    half = np.int64(sum(((1 << (_FIELD - 1)) - 1) << (_FIELD * a) for a in range(3)))
+    tops = np.int64(sum(1 << (_FIELD - 1 + _FIELD * a) for a in range(3)))
+    # Brings bits 0, 16 and 32 to 32, 33 and 34 (the other products land on distinct bits).
+    gather = np.int64((1 << 32) | (1 << 17) | (1 << 2))
+    for begin in range(0, len(triangles), _CODE_CHUNK):
+        rows = triangles[begin : begin + _CODE_CHUNK]
+        stop = begin + len(rows)
+        first, second, third = code[rows[:, 0]], code[rows[:, 1]], code[rows[:, 2]]
+        union = first | second
+        union |= third
+        np.bitwise_xor(second, first, out=second)
+        np.bitwise_xor(third, first, out=third)
+        differ = np.bitwise_or(second, third, out=second)
+        coarse[begin:stop] = (differ & above_low) != 0
+        # A field is non-zero when adding 2^15 - 1 to it sets its top bit (fields < 2^15).
+        differ &= fields
+        nonzero = differ + half
+        nonzero |= differ
+        nonzero &= tops
+        nonzero >>= _FIELD - 1
+        nonzero *= gather
+        nonzero >>= 32
+        nonzero |= union >> _ON_INTEGER
+        nonzero &= 7
+        spans[begin:stop] = nonzero
+        near[begin:stop] = (union >> _NEAR_BIT) & 1
+    if occupied is None:
+        return spans, None
+    # Larger triangles are kept whatever their vertices (triangles_near): a box more than
+    # BLOCK - 2 >= 2 voxels across has floors two or more apart, so the floors' bits above
+    # the lowest differ; only those candidates get the exact extent test.
+    candidates = np.flatnonzero(coarse & ~near)
+    if len(candidates):
+        # Nor do the triangles whose vertices all lie beyond the grid on one side along
+        # an axis (clipped floors all -2, or all n + 1): they cross no segment of it.
+        corner = code[triangles[candidates]]
+        union = corner[:, 0] | corner[:, 1] | corner[:, 2]
+        common = corner[:, 0] & corner[:, 1] & corner[:, 2]
+        beyond = np.zeros(len(candidates), bool)
+        for axis in range(3):
+            beyond |= ((union >> (_FIELD * axis)) & field) == 0
+            beyond |= ((common >> (_FIELD * axis)) & field) == size[axis] + 3
+        candidates = candidates[~beyond]
+    if len(candidates):
+        near[candidates] = _large(coordinates, triangles[candidates], BLOCK)
+    return spans, near
+
+
+def _large(coordinates, triangles, block):
+    """Triangles more than ``block - 2`` voxels across along some axis."""
+    first, second, third = np.ascontiguousarray(triangles.T)
+    large = np.zeros(len(first), bool)
+    for axis in range(3):
+        c0, c1, c2 = coordinates[axis][first], coordinates[axis][second], coordinates[axis][third]
+        large |= np.maximum(np.maximum(c0, c1), c2) - np.minimum(np.minimum(c0, c1), c2) > block - 2
+    return large
 
 
 def _lines(low, high, slack, count):
@@ -124,9 +243,45 @@ def _lines(low, high, slack, count):
     )
 
 
-def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
+def _block_columns(occupied, axis, b, c):
+    """Running counts of the occupied blocks along ``axis``: (n_a + 1, n_b, n_c) int32
+    over the block grid in (axis, b, c) order (a column's count between two block rows is
+    a difference)."""
+    ordered = occupied.transpose(2 - axis, 2 - b, 2 - c)  # numpy's (k, j, i) -> (a, b, c)
+    counts = np.zeros((ordered.shape[0] + 1,) + ordered.shape[1:], np.int32)
+    np.cumsum(ordered, axis=0, out=counts[1:])
+    return counts
+
+
+def _near_liver(columns, low_a, high_a, block_b, block_c):
+    """Per (triangle, block of lattice lines) pair: an occupied block in that column
+    within 2 voxels, along the lines, of the triangle's extent ``[low_a, high_a]``. A
+    crossing there touches segments with ends within 1.5 voxels of it: the lines of the
+    other pairs touch no liver segment."""
+    n_a, n_c = columns.shape[0] - 1, columns.shape[2]
+    first = np.clip(np.floor((low_a - 2.0) * (1.0 / BLOCK)), 0, n_a).astype(np.int64)
+    last = np.clip(np.floor((high_a + 2.0) * (1.0 / BLOCK)) + 1, 0, n_a).astype(np.int64)
+    column = block_b * n_c + block_c
+    flat = columns.reshape(n_a + 1, -1)
+    return flat[last, column] > flat[first, column]
+
+
+def _enumerate(counts):
+    """For items with ``counts`` each: (item of each slot, rank of the slot in its item)."""
+    item = np.repeat(np.arange(len(counts)), counts)
+    rank = np.arange(len(item)) - np.repeat(np.cumsum(counts) - counts, counts)
+    return item, rank
+
+
+#: A triangle spanning more lattice lines than this along an axis has its lines taken by
+#: blocks of BLOCK x BLOCK lines, those meeting no liver block dropped first.
+_MANY_LINES = BLOCK * BLOCK
+
+
+def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=None):
     pa, pb, pc = corners[axis][:, kept], corners[b][:, kept], corners[c][:, kept]  # (3 vertices, kept)
     min_b, max_b, min_c, max_c = low[b, kept], high[b, kept], low[c, kept], high[c, kept]
+    min_a, max_a = low[axis, kept], high[axis, kept]
     e1b, e1c = pb[1] - pb[0], pc[1] - pc[0]
     e2b, e2c = pb[2] - pb[0], pc[2] - pc[0]
     area = e1b * e2c - e1c * e2b
@@ -139,20 +294,9 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
     count_c = high_c[kept] - low_c[kept] + 1
     counts = (high_b[kept] - low_b[kept] + 1) * count_c
     outputs = []
-    ends = np.cumsum(counts)
-    start = 0
-    while start < len(kept):
-        # Chunks of whole triangles holding about _CHUNK candidate lines.
-        base = ends[start - 1] if start else 0
-        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
-        chunk = kept[start:stop]
-        chunk_counts = counts[start:stop]
-        tri = np.repeat(np.arange(len(chunk)), chunk_counts)
-        offset = np.arange(len(tri)) - np.repeat(np.cumsum(chunk_counts) - chunk_counts, chunk_counts)
-        nc = count_c[start:stop][tri]
-        t_ids = chunk[tri]
-        line_b = low_b[t_ids] + offset // nc
-        line_c = low_c[t_ids] + offset % nc
+
+    def crossings_of(t_ids, line_b, line_c):
+        """The crossings of (triangle, lattice line) pairs: barycentric test and interpolation."""
         qb = line_b - pb[0, t_ids]
         qc = line_c - pc[0, t_ids]
         inv = 1.0 / area[t_ids]
@@ -174,9 +318,39 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
         index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
         marked = np.empty((len(index), 3), dtype=np.int64)
         marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
-        outputs.append(
-            (np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked)
-        )
+        outputs.append((np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked))
+
+    if columns is not None:
+        many = counts > _MANY_LINES
+        big, kept, count_c, counts = kept[many], kept[~many], count_c[~many], counts[~many]
+        if len(big):
+            # Blocks of lines first: a skirt's large triangles span many lines off the liver.
+            first_b, first_c = low_b[big] // BLOCK, low_c[big] // BLOCK
+            blocks_c = high_c[big] // BLOCK - first_c + 1
+            item, rank = _enumerate((high_b[big] // BLOCK - first_b + 1) * blocks_c)
+            block_b = first_b[item] + rank // blocks_c[item]
+            block_c = first_c[item] + rank % blocks_c[item]
+            t_ids = big[item]
+            close = _near_liver(columns, min_a[t_ids], max_a[t_ids], block_b, block_c)
+            t_ids, block_b, block_c = t_ids[close], block_b[close], block_c[close]
+            # The lines of each kept block within the triangle's range.
+            start_b = np.maximum(block_b * BLOCK, low_b[t_ids])
+            start_c = np.maximum(block_c * BLOCK, low_c[t_ids])
+            span_c = np.minimum(block_c * BLOCK + BLOCK - 1, high_c[t_ids]) - start_c + 1
+            span_b = np.minimum(block_b * BLOCK + BLOCK - 1, high_b[t_ids]) - start_b + 1
+            item, rank = _enumerate(span_b * span_c)
+            crossings_of(t_ids[item], start_b[item] + rank // span_c[item], start_c[item] + rank % span_c[item])
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(kept):
+        # Chunks of whole triangles holding about _CHUNK candidate lines.
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + _CHUNK, side="right")))
+        chunk = kept[start:stop]
+        tri, offset = _enumerate(counts[start:stop])
+        nc = count_c[start:stop][tri]
+        t_ids = chunk[tri]
+        crossings_of(t_ids, low_b[t_ids] + offset // nc, low_c[t_ids] + offset % nc)
         start = stop
     if not outputs:
         return (
@@ -187,10 +361,6 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation):
             np.zeros((0, 3), np.int64),
         )
     return tuple(np.concatenate([o[k] for o in outputs]) for k in range(5))
-
-
-#: Edge (voxels) of the blocks of :func:`occupied_blocks`.
-BLOCK = 4
 
 
 def to_index(image: sitk.Image, points: np.ndarray) -> np.ndarray:
@@ -241,22 +411,35 @@ def triangles_near(index_points: np.ndarray, triangles: np.ndarray, occupied: np
     occupied block thus keeps all its crossings, and the scan conversion of the kept
     triangles is exact there (work grows with the surface near the liver, not the mesh).
     """
+    coordinates = np.ascontiguousarray(np.asarray(index_points, dtype=np.float64).T)  # (3, n): 1D arrays per axis
+    vertex_near = _vertex_near(coordinates, occupied, block)
+    first, second, third = np.ascontiguousarray(triangles.T)
+    keep = vertex_near[first] | vertex_near[second] | vertex_near[third]
+    return np.flatnonzero(keep | _large(coordinates, triangles, block))
+
+
+#: The last read-only occupancy given to :func:`_vertex_near` and its dilation (the
+#: surfaces of one call, or the calls on one shared case labelmap, use the same array).
+_last_dilation: list = [None, None]
+
+
+def _vertex_near(coordinates: np.ndarray, occupied: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """Per vertex ((3, n) index coordinates): in or next to an occupied block."""
     from scipy import ndimage
 
-    # Blocks in or next to an occupied one, with a border of one block around the grid.
-    near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+    reusable = block == BLOCK and not occupied.flags.writeable
+    if reusable and _last_dilation[0] is occupied:
+        near = _last_dilation[1]
+    else:
+        # Blocks in or next to an occupied one, with a border of one block around the grid.
+        near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+        if reusable:
+            _last_dilation[:] = [occupied, near]
     n_k, n_j, n_i = near.shape
-    coordinates = np.ascontiguousarray(index_points.T)  # (3, n): 1D arrays per axis
     cell = np.floor(coordinates * (1.0 / block)).astype(np.int64) + 1
     for axis, count in enumerate((n_i, n_j, n_k)):
         np.clip(cell[axis], 0, count - 1, out=cell[axis])  # far vertices: a border block
-    vertex_near = near.ravel()[(cell[2] * n_j + cell[1]) * n_i + cell[0]]
-    first, second, third = np.ascontiguousarray(triangles.T)
-    keep = vertex_near[first] | vertex_near[second] | vertex_near[third]
-    for axis in range(3):
-        c0, c1, c2 = coordinates[axis][first], coordinates[axis][second], coordinates[axis][third]
-        keep |= np.maximum(np.maximum(c0, c1), c2) - np.minimum(np.minimum(c0, c1), c2) > block - 2
-    return np.flatnonzero(keep)
+    return near.ravel()[(cell[2] * n_j + cell[1]) * n_i + cell[0]]
 
 
 def mirrors(image: sitk.Image) -> bool:
@@ -339,14 +522,44 @@ def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
     return unique, np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
 
 
-def is_touched(keys: np.ndarray, hit_keys: np.ndarray) -> np.ndarray:
+class SegmentSet:
+    """A set of segments (keys ``lower voxel * 3 + axis``) as one bit per axis in a byte
+    per voxel of the grid: membership costs one gather, where the sorted keys need a
+    binary search per query. Only the bytes of the touched voxels are written (the
+    zeroed buffer costs no pass over the grid); ``bits`` lets sets share a scratch buffer
+    (:meth:`remove` clears what :meth:`add` set)."""
+
+    def __init__(self, keys: np.ndarray, n_voxels: int, *, bits: np.ndarray | None = None) -> None:
+        self.bits = np.zeros(n_voxels, np.uint8) if bits is None else bits
+        self.add(keys)
+
+    def add(self, keys: np.ndarray) -> None:
+        lower, axis = np.divmod(keys, 3)
+        for a in range(3):  # unique keys: no voxel twice per axis
+            self.bits[lower[axis == a]] |= np.uint8(1 << a)
+
+    def remove(self, keys: np.ndarray) -> None:
+        lower, axis = np.divmod(keys, 3)
+        for a in range(3):
+            self.bits[lower[axis == a]] &= np.uint8(~(1 << a) & 0xFF)
+
+    def contains(self, keys: np.ndarray) -> np.ndarray:
+        lower, axis = np.divmod(keys, 3)
+        return ((self.bits[lower] >> axis.astype(np.uint8)) & 1).view(bool)
+
+
+def is_touched(keys: np.ndarray, hit_keys) -> np.ndarray:
+    """Per key: in ``hit_keys`` (sorted unique keys, or a :class:`SegmentSet`)."""
+    if isinstance(hit_keys, SegmentSet):
+        return hit_keys.contains(keys)
     position = np.minimum(np.searchsorted(hit_keys, keys), max(len(hit_keys) - 1, 0))
     return hit_keys[position] == keys if len(hit_keys) else np.zeros(len(keys), bool)
 
 
-def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int):
-    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key)."""
-    coordinate = grid.coords(flat)[:, axis] + step
+def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int, *, coords: np.ndarray | None = None):
+    """Face neighbours along one axis: (neighbour flat index, in-grid mask, segment key).
+    ``coords``: ``grid.coords(flat)``, when the caller has it (six calls share it)."""
+    coordinate = (grid.coords(flat) if coords is None else coords)[:, axis] + step
     valid = (coordinate >= 0) & (coordinate < grid.size[axis])
     neighbour = flat + step * grid.strides[axis]
     lower = np.minimum(flat, neighbour)
@@ -370,9 +583,10 @@ def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys
     across_resected = np.zeros(n, bool)
     across_remnant = np.zeros(n, bool)
     links_from, links_to = [], []
+    coords = grid.coords(barrier_flat)
     for axis in range(3):
         for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
             neighbour = np.where(valid, neighbour, 0)
             in_liver = valid & liver[neighbour]
             crossed = is_touched(key, hit_keys)

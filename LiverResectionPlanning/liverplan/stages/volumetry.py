@@ -31,6 +31,7 @@ import vtk
 
 from ..errors import InputError, InvalidPlanError, ResectionLeakError
 from ..kernels.barrier import (
+    SegmentSet,
     SurfaceCrossings,
     VoxelGrid,
     as_triangle_mesh,
@@ -43,7 +44,6 @@ from ..kernels.barrier import (
     occupied_blocks,
     surface_crossings,
     to_index,
-    triangles_near,
 )
 from ..kernels.geometry import as_points, index_to_physical, label_from_surface, physical_to_index
 
@@ -99,6 +99,8 @@ class Volumetry:
         in the remnant (``tumour_in_remnant_ml``).
     tumour_in_remnant_ml : float
         Tumour volume on the remnant side (0 for a valid plan).
+    spacing_mm : tuple of float
+        The label image's voxel spacing (i, j, k).
     """
 
     resected_ml: float
@@ -116,6 +118,20 @@ class Volumetry:
     warnings: tuple[str, ...] = ()
     cuts_tumour: bool = False
     tumour_in_remnant_ml: float = 0.0
+    spacing_mm: tuple = ()
+
+    def volumes(self) -> dict:
+        """The plan's ``volumes`` entry: millilitres, remnant percentage, barrier voxels and
+        the voxel spacing (mm), as plain floats and ints (plan files, ``--json``)."""
+        return {
+            "resected_ml": float(self.resected_ml),
+            "remnant_ml": float(self.remnant_ml),
+            "total_ml": float(self.total_ml),
+            "remnant_percent": float(self.remnant_percent),
+            "tumour_ml": float(self.tumour_ml),
+            "barrier_voxels": int(self.barrier_voxels),
+            "spacing_mm": [float(s) for s in self.spacing_mm],
+        }
 
 
 #: Label images kept by :func:`case_labelmap` (a case or two, at one or two spacings).
@@ -148,9 +164,61 @@ def case_labelmap(case, spacing_mm=None) -> sitk.Image:
     label = case.labelmap(spacing_mm)
     # The entry holds the case, so its id (and its images' ids) cannot be reused meanwhile.
     _labelmaps[key] = (case, label)
+    _shared_labels[id(label)] = (label, {})
     while len(_labelmaps) > LABELMAP_CACHE_SIZE:
-        _labelmaps.popitem(last=False)
+        _, (_, evicted) = _labelmaps.popitem(last=False)
+        _shared_labels.pop(id(evicted), None)
     return label
+
+
+#: For the label images :func:`case_labelmap` shares (read-only by contract): the liver's
+#: bounding box per liver value, found once per case rather than by a scan of the whole
+#: image at every call. Keyed by the image's id; the entry holds the image.
+_shared_labels: dict = {}
+
+
+def _case_voxels(liver_label, crop, reference, tumours, liver_value, box):
+    """What resection_volumes reads of the case on the liver box, whatever the surface:
+    (liver flags, largest label, tumour ids, their flat indices, occupied blocks, liver
+    voxel count), all read-only. Kept with a shared case labelmap while its tumour meshes
+    are unchanged (object and modification time), so a re-evaluation makes no pass over
+    the box for them."""
+    entry = _shared_labels.get(id(liver_label))
+    cacheable = entry is not None and entry[0] is liver_label and (
+        tumours is None or isinstance(tumours, (list, tuple, vtk.vtkPolyData))
+    )
+    if cacheable:
+        meshes = [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours or ())
+        key = ("case voxels", liver_value, tuple((id(m), m.GetMTime() if isinstance(m, vtk.vtkPolyData) else None) for m in meshes))
+        found = entry[1].get(key)
+        if found is not None and all(a is b for a, b in zip(found[0], meshes)):
+            return found[1]
+    liver = crop.ravel() >= liver_value
+    largest_label = int(crop.max())
+    tumour_ids = _tumour_voxels(crop, reference, tumours, liver, liver_value, largest_label + 1, liver_label, box)
+    voxels = (
+        liver,
+        largest_label,
+        tumour_ids,
+        np.flatnonzero(tumour_ids),
+        occupied_blocks(crop, liver_value),
+        int(np.count_nonzero(liver)),
+    )
+    if cacheable:
+        for array in (voxels[0], voxels[2], voxels[3], voxels[4]):
+            array.setflags(write=False)
+        entry[1][key] = (meshes, voxels)  # holds the meshes: their ids are not reused meanwhile
+    return voxels
+
+
+def _cached_liver_box(liver_label: sitk.Image, array: np.ndarray, liver_value: int):
+    entry = _shared_labels.get(id(liver_label))
+    if entry is None or entry[0] is not liver_label:
+        return _liver_box(array, liver_value)
+    boxes = entry[1]
+    if liver_value not in boxes:
+        boxes[liver_value] = _liver_box(array, liver_value)
+    return boxes[liver_value]
 
 
 def _check_label(liver_label, liver_value) -> None:
@@ -197,18 +265,34 @@ def _mm(point) -> str:
     return "(" + ", ".join(f"{v:.1f}" for v in point) + ") mm"
 
 
-def _grow(work: np.ndarray, seed_flat: np.ndarray, grid: VoxelGrid, lower: int, upper: int) -> np.ndarray:
-    image = sitk.GetImageFromArray(work)
-    seeds = [tuple(int(v) for v in ijk) for ijk in grid.coords(seed_flat)]
-    grown = sitk.ConnectedThreshold(
-        image,
-        seedList=seeds,
-        lower=float(lower),
-        upper=float(upper),
-        replaceValue=1,
-        connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
-    )
-    return sitk.GetArrayViewFromImage(grown).ravel() > 0
+class _Regions:
+    """Growths through the liver minus the barrier: the label crop with the barrier
+    written above every label, made an image once for every growth of a call (the
+    tumours, the voxels they missed, each tumour group).
+
+    A flood fill (SimpleITK ConnectedThreshold, face connectivity) costs what it reaches,
+    the part to resect: a labelling of all components of the box cost more whenever the
+    resected part is small beside the liver (parenchyma-sparing plans).
+    """
+
+    def __init__(self, work: np.ndarray, lower: int, upper: int) -> None:
+        self.image = sitk.GetImageFromArray(work)
+        self.lower, self.upper = float(lower), float(upper)
+        self.shape = work.shape
+
+    def grow(self, seed_flat: np.ndarray) -> np.ndarray:
+        """Flat boolean array (owned): the voxels face-connected to a seed within the range."""
+        k, rest = np.divmod(np.asarray(seed_flat, dtype=np.int64), self.shape[1] * self.shape[2])
+        j, i = np.divmod(rest, self.shape[2])
+        grown = sitk.ConnectedThreshold(
+            self.image,
+            seedList=[(int(a), int(b), int(c)) for a, b, c in zip(i, j, k)],
+            lower=self.lower,
+            upper=self.upper,
+            replaceValue=1,
+            connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
+        )
+        return sitk.GetArrayViewFromImage(grown).ravel() > 0
 
 
 def _seed_voxels(seeds, liver_label, full, offset, grid, liver_value, barrier) -> np.ndarray:
@@ -353,32 +437,33 @@ def resection_volumes(
         raise InputError(f"edge_extension_mm must be a non-negative number, got {edge_extension_mm}")
     points, triangles = extend_edges(points, triangles, float(edge_extension_mm))
     full = sitk.GetArrayViewFromImage(liver_label)
-    box = _liver_box(full, liver_value)
+    box = _cached_liver_box(liver_label, full, liver_value)
     offset = np.array([s.start for s in box[::-1]], dtype=np.int64)
     reference = _sub_reference(liver_label, box)
     crop = np.array(full[box])
     grid = VoxelGrid(reference.GetSize())
-    index_points = to_index(liver_label, points)
+    # (3, n): reductions per axis over contiguous rows (over a length-3 axis they are slow).
+    coordinates = np.ascontiguousarray(to_index(liver_label, points).T)
     image_size = np.array(liver_label.GetSize())
-    if np.any(index_points.max(axis=0) < -0.5) or np.any(index_points.min(axis=0) > image_size - 0.5):
+    if np.any(coordinates.max(axis=1) < -0.5) or np.any(coordinates.min(axis=1) > image_size - 0.5):
         raise InputError(
             "the resection surface lies outside the label image: are the surface and the image in the "
             "same frame (LPS, mm)?"
         )
     # Only the triangles near the liver can touch a segment with a liver end: the barrier,
     # the sides and the leak check read no other (barrier.triangles_near).
-    index_points -= offset
-    near = triangles_near(index_points, triangles, occupied_blocks(crop, liver_value))
-    crossings = surface_crossings(index_points, triangles[near], grid.size, flip=mirrors(liver_label))
-
-    liver = crop.ravel() >= liver_value
-    largest_label = int(crop.max())
+    coordinates -= offset[:, None]
+    index_points = coordinates.T
+    liver, largest_label, tumour_ids, tumour_flat, occupied, total_voxels = _case_voxels(
+        liver_label, crop, reference, tumours, liver_value, box
+    )
     first_mesh_id = largest_label + 1
-    tumour_ids = _tumour_voxels(crop, reference, tumours, liver, liver_value, first_mesh_id, liver_label, box)
+    crossings = surface_crossings(index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied)
+    # Work near the surface only: the marked voxels in the liver, not a pass over the box.
+    marked = grid.flat(crossings.marked)
+    barrier_flat = np.unique(marked[liver[marked]])
     barrier = np.zeros(liver.size, bool)
-    barrier[grid.flat(crossings.marked)] = True
-    barrier &= liver
-    barrier_flat = np.flatnonzero(barrier)
+    barrier[barrier_flat] = True
     if len(barrier_flat) == 0:
         raise ResectionLeakError(
             "the resection surface does not pass through the liver: no volume can be separated; "
@@ -390,27 +475,26 @@ def resection_volumes(
     barrier_label = largest_label + 1
     work = crop if barrier_label <= np.iinfo(crop.dtype).max else crop.astype(np.uint32)
     work.ravel()[barrier_flat] = barrier_label
-    lower, upper = liver_value, barrier_label - 1
+    regions = _Regions(work, liver_value, barrier_label - 1)
+    del work
     warnings: list[str] = []
     if seeds is not None:
         seed_flat = _seed_voxels(seeds, liver_label, full, offset, grid, liver_value, barrier)
-        grown = _grow(work, seed_flat, grid, lower, upper)
+        grown = regions.grow(seed_flat)
         groups = [seed_flat]
     else:
         grown, seed_flat, groups = _grow_from_tumours(
-            work, tumour_ids, barrier, grid, lower, upper, reseed=cut is None
+            regions, tumour_ids, barrier, grid, reseed=cut is None, tumour_flat=tumour_flat
         )
 
     on_surface = np.isin(barrier_flat, grid.flat(crossings.marked[crossings.on_centre]))
     resected_barrier, conflicts = assign_sides(
-        barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys
+        barrier_flat, on_surface, liver, barrier, grown, grid, SegmentSet(hit_keys, liver.size)
     )
     leaks = leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown)
     if len(leaks):
         if len(groups) > 1:
-            _check_tumours_together(
-                work, groups, crossings, grid, hit_keys, hit_sums, liver, barrier, lower, upper
-            )
+            _check_tumours_together(regions, groups, crossings, grid, hit_keys, hit_sums, liver, barrier)
         raise _leak_error(crossings.index[leaks] + offset, liver_label, points, triangles, full, liver_value)
 
     resected = grown  # owned here (a comparison's result)
@@ -418,7 +502,6 @@ def resection_volumes(
     # 0 outside the liver, 1 remnant, 2 resected: both masks from one crop-sized array.
     codes = liver.view(np.uint8) + resected.view(np.uint8)
     codes.shape = crop.shape
-    total_voxels = int(np.count_nonzero(liver))
     resected_voxels = int(np.count_nonzero(resected))
     remnant_voxels = total_voxels - resected_voxels
     voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
@@ -433,8 +516,8 @@ def resection_volumes(
             f"{conflicts} barrier voxels touch both sides without the surface between them (the surface edge "
             "passes within a voxel of the parenchyma); they were given to the majority side"
         )
-    missing_tumour = (tumour_ids > 0) & ~resected
-    tumour_in_remnant_ml = int(missing_tumour.sum()) * voxel_ml
+    missing_tumour = tumour_flat[~resected[tumour_flat]]
+    tumour_in_remnant_ml = len(missing_tumour) * voxel_ml
     if cut is not None:
         identifier, voxel = cut
         point = index_to_physical(reference, grid.coords(np.array([voxel])).astype(float))[0]
@@ -444,7 +527,7 @@ def resection_volumes(
             f"(near {_mm(point)}): {tumour_in_remnant_ml:.2f} ml of tumour lie on the remnant side. The plan is "
             "not valid: move the surface outside the tumour",
         )
-    elif missing_tumour.any():
+    elif len(missing_tumour):
         names = sorted(
             {_tumour_name(int(i), first_mesh_id, liver_value) for i in np.unique(tumour_ids[missing_tumour])}
         )
@@ -457,22 +540,41 @@ def resection_volumes(
         )
     for text in warnings:
         log.warning("%s", text)
-    return Volumetry(
-        resected_ml=resected_voxels * voxel_ml,
-        remnant_ml=remnant_voxels * voxel_ml,
-        total_ml=total_voxels * voxel_ml,
-        tumour_ml=int(np.count_nonzero(tumour_ids)) * voxel_ml,
-        remnant_percent=remnant_percent,
+    return _result(
+        Volumetry,
+        liver_label,
+        box,
+        codes,
         resected_voxels=resected_voxels,
-        remnant_voxels=remnant_voxels,
         total_voxels=total_voxels,
-        resected_mask=_BoxMask(codes, 2, box, liver_label),
-        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        tumour_voxels=len(tumour_flat),
         seeds_used=index_to_physical(liver_label, grid.coords(seed_flat) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),
         cuts_tumour=cut is not None,
         tumour_in_remnant_ml=tumour_in_remnant_ml,
+    )
+
+
+def _result(kind, liver_label, box, codes, /, *, resected_voxels, total_voxels, tumour_voxels, **fields):
+    """A :class:`Volumetry` (or ``kind``, a subclass) from voxel counts: the volumes,
+    percentages and lazy masks (``codes`` on the liver box: 0 outside the liver, 1
+    remnant, 2 resected; or a function making them) of both volumetry functions."""
+    voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
+    remnant_voxels = total_voxels - resected_voxels
+    return kind(
+        resected_ml=resected_voxels * voxel_ml,
+        remnant_ml=remnant_voxels * voxel_ml,
+        total_ml=total_voxels * voxel_ml,
+        tumour_ml=tumour_voxels * voxel_ml,
+        remnant_percent=100.0 * remnant_voxels / total_voxels,
+        resected_voxels=resected_voxels,
+        remnant_voxels=remnant_voxels,
+        total_voxels=total_voxels,
+        resected_mask=_BoxMask(codes, 2, box, liver_label),
+        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        spacing_mm=tuple(float(v) for v in liver_label.GetSpacing()),
+        **fields,
     )
 
 
@@ -488,6 +590,8 @@ class _BoxMask:
         self.spacing, self.direction = image.GetSpacing(), image.GetDirection()
 
     def image(self) -> sitk.Image:
+        if callable(self.codes):  # made on first read (shared by the result's masks)
+            self.codes = self.codes()
         mask = sitk.Image(self.size, sitk.sitkUInt8)
         mask.SetOrigin(self.origin)
         mask.SetSpacing(self.spacing)
@@ -522,12 +626,12 @@ Volumetry.resected_mask = _MaskField("resected_mask")
 Volumetry.remnant_mask = _MaskField("remnant_mask")
 
 
-def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper, *, reseed: bool):
+def _grow_from_tumours(regions, tumour_ids, barrier, grid, *, reseed: bool, tumour_flat=None):
     """Growth from every tumour: one seed per tumour (its voxel nearest to its centroid),
     then, when ``reseed`` (no tumour is cut), the tumour voxels the growth missed (tumour
     islands joined to the rest only across the surface)."""
-    candidates = (tumour_ids > 0) & ~barrier
-    flat = np.flatnonzero(candidates)
+    flat = np.flatnonzero(tumour_ids) if tumour_flat is None else tumour_flat
+    flat = flat[~barrier[flat]]
     if len(flat) == 0:
         raise InputError(
             "no tumour to start the growth from: the label image has no tumour label (values above the "
@@ -541,10 +645,10 @@ def _grow_from_tumours(work, tumour_ids, barrier, grid, lower, upper, *, reseed:
         seeds.append(members[np.argmin(np.sum((grid.coords(members) - centre) ** 2, axis=1))])
         groups.append(members)
     seed_flat = np.array(seeds, dtype=np.int64)
-    grown = _grow(work, seed_flat, grid, lower, upper)
+    grown = regions.grow(seed_flat)
     missed = flat[~grown[flat]]
     if reseed and len(missed):
-        grown = grown | _grow(work, missed, grid, lower, upper)
+        grown = grown | regions.grow(missed)
         seed_flat = np.concatenate([seed_flat, missed])
     return grown, seed_flat, groups
 
@@ -560,12 +664,10 @@ def _tumour_cut(hit_keys, grid, tumour_ids) -> tuple[int, int] | None:
     return int(tumour_ids[middle]), int(middle)
 
 
-def _check_tumours_together(
-    work, groups, crossings, grid, hit_keys, hit_sums, liver, barrier, lower, upper
-) -> None:
+def _check_tumours_together(regions, groups, crossings, grid, hit_keys, hit_sums, liver, barrier) -> None:
     """When growth from all tumours leaks, tell apart a surface that separates tumours."""
     for members in groups:
-        grown = _grow(work, members[:1], grid, lower, upper)
+        grown = regions.grow(members[:1])
         if len(leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier, grown)):
             return
     raise InvalidPlanError(
@@ -656,6 +758,10 @@ class MultiVolumetry(Volumetry):
     tumour_resections: tuple = ()
     findings: tuple = ()
 
+    def volumes(self) -> dict:
+        """:meth:`Volumetry.volumes` of the combined result, with the overlap (ml)."""
+        return {**super().volumes(), "overlap_ml": float(self.overlap_ml)}
+
     @property
     def resection_label(self) -> sitk.Image:
         """UInt8 on the label grid: 0 not resected, ``r + 1`` for the first resection (lowest
@@ -737,7 +843,7 @@ def multi_resection_volumes(
             f"{len(surfaces)} surfaces and {len(targets)} groups"
         )
     full = sitk.GetArrayViewFromImage(liver_label)
-    box = _liver_box(full, liver_value)
+    box = _cached_liver_box(liver_label, full, liver_value)
     offset = np.array([s.start for s in box[::-1]], dtype=np.int64)
     reference = _sub_reference(liver_label, box)
     crop = np.array(full[box])
@@ -753,15 +859,16 @@ def multi_resection_volumes(
     crossings, keys, sums = [], [], []
     barrier = np.zeros(liver.size, bool)
     occupied = occupied_blocks(crop, liver_value)
+    occupied.setflags(write=False)  # one dilation for every surface (barrier._vertex_near)
     for number, surface in enumerate(surfaces):
         points, triangles = extend_edges(*as_triangle_mesh(surface), float(edge_extension_mm))
-        index_points = to_index(liver_label, points)
-        if np.any(index_points.max(axis=0) < -0.5) or np.any(index_points.min(axis=0) > np.array(liver_label.GetSize()) - 0.5):
+        coordinates = np.ascontiguousarray(to_index(liver_label, points).T)  # (3, n), as resection_volumes
+        if np.any(coordinates.max(axis=1) < -0.5) or np.any(coordinates.min(axis=1) > np.array(liver_label.GetSize()) - 0.5):
             raise InputError(f"the surface of resection {number + 1} lies outside the label image (frame LPS, mm?)")
-        index_points -= offset
+        coordinates -= offset[:, None]
+        index_points = coordinates.T
         # Only the triangles near the liver can touch a segment with a liver end (as resection_volumes).
-        near = triangles_near(index_points, triangles, occupied)
-        found = surface_crossings(index_points, triangles[near], grid.size, flip=mirrors(liver_label))
+        found = surface_crossings(index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied)
         crossings.append(found)
         hit_keys, hit_sums = hit_segments(found, grid)
         keys.append(hit_keys)
@@ -769,6 +876,7 @@ def multi_resection_volumes(
         barrier[grid.flat(found.marked)] = True
     barrier &= liver
     all_keys, touch_count = np.unique(np.concatenate(keys), return_counts=True)
+    touched = SegmentSet(all_keys, liver.size)
     free = liver & ~barrier
     labelled = sitk.ConnectedComponent(sitk.GetImageFromArray(free.reshape(crop.shape).view(np.uint8)), False)
     component = sitk.GetArrayViewFromImage(labelled).ravel()  # uint32, read-only; labelled lives on
@@ -791,8 +899,8 @@ def multi_resection_volumes(
             single = touch_count[np.minimum(np.searchsorted(all_keys, key), len(all_keys) - 1)] == 1
             keep = (sums[number][position] != 0) & single
             lower_a, lower_flat = lower_a[keep], lower_flat[keep]
-            below, ok_below = walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, all_keys)
-            above, ok_above = walk_off_barrier(lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, all_keys)
+            below, ok_below = walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, touched)
+            above, ok_above = walk_off_barrier(lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, touched)
             ok = ok_below & ok_above & liver[below] & liver[above]
             pair = component[below[ok]].astype(np.int64) * n_nodes + component[above[ok]]
             edges.append(pair * len(surfaces) + number)
@@ -825,12 +933,13 @@ def multi_resection_volumes(
     chosen = np.zeros(len(barrier_flat), np.int64)
     votes, across = [], []
     links_from, links_to = [], []
+    coords = grid.coords(barrier_flat)
     for axis in range(3):
         for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step)
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
             neighbour = np.where(valid, neighbour, 0)
             in_liver = valid & liver[neighbour]
-            crossed = is_touched(key, all_keys)
+            crossed = is_touched(key, touched)
             plain = in_liver & free[neighbour]
             votes.append(np.flatnonzero(plain & ~crossed) * n_nodes + component[neighbour[plain & ~crossed]])
             across.append(np.stack([np.flatnonzero(plain & crossed), component[neighbour[plain & crossed]]], 1))
@@ -868,6 +977,7 @@ def multi_resection_volumes(
     conflicts = 0
     # Scratch flags, set and reset locally (no sort of the voxels per surface).
     mask, grown, centre = (np.zeros(liver.size, bool) for _ in range(3))
+    scratch = np.zeros(liver.size, np.uint8)
     steps = np.concatenate([grid.strides, -grid.strides])
     for number, found in enumerate(crossings):
         marked = grid.flat(found.marked)
@@ -886,7 +996,9 @@ def multi_resection_volumes(
         centre[marked[found.on_centre]] = True
         on_centre = centre[own]
         centre[marked[found.on_centre]] = False
-        sides, disagree = assign_sides(own, on_centre, liver, mask, grown, grid, keys[number])
+        own_keys = SegmentSet(keys[number], liver.size, bits=scratch)
+        sides, disagree = assign_sides(own, on_centre, liver, mask, grown, grid, own_keys)
+        own_keys.remove(keys[number])
         voxel_bits[own] = np.where(sides, voxel_bits[own] | flag, voxel_bits[own] & ~flag)
         mask[own] = False
         grown[near] = False
@@ -894,8 +1006,10 @@ def multi_resection_volumes(
 
     voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0
     total_voxels = int(np.count_nonzero(liver))
-    counts = np.bincount(voxel_bits, minlength=1 << len(surfaces))
-    counts[0] -= liver.size - total_voxels
+    # Counts over the resected voxels only (a bincount of the whole box casts it to int64).
+    removed = np.flatnonzero(voxel_bits)
+    counts = np.bincount(voxel_bits[removed], minlength=1 << len(surfaces))
+    counts[0] = total_voxels - len(removed)
     values = np.arange(len(counts), dtype=np.uint32)
     member = (values[:, None] >> np.arange(len(surfaces), dtype=np.uint32)) & 1  # (values, resections)
     per_resection = counts @ member
@@ -946,19 +1060,15 @@ def multi_resection_volumes(
             f"{conflicts} barrier voxels touch both sides of a surface without the surface between them; they "
             "were given to the majority side"
         )
-    codes = liver.view(np.uint8) + (voxel_bits != 0).view(np.uint8)  # as resection_volumes' masks
-    codes.shape = crop.shape
-    return MultiVolumetry(
-        resected_ml=resected_voxels * voxel_ml,
-        remnant_ml=remnant_voxels * voxel_ml,
-        total_ml=total_voxels * voxel_ml,
-        tumour_ml=int(np.count_nonzero(tumour_ids)) * voxel_ml,
-        remnant_percent=remnant_percent,
+    codes = _memo(lambda: (liver.view(np.uint8) + (voxel_bits != 0).view(np.uint8)).reshape(crop.shape))
+    return _result(
+        MultiVolumetry,
+        liver_label,
+        box,
+        codes,
         resected_voxels=resected_voxels,
-        remnant_voxels=remnant_voxels,
         total_voxels=total_voxels,
-        resected_mask=_BoxMask(codes, 2, box, liver_label),
-        remnant_mask=_BoxMask(codes, 1, box, liver_label),
+        tumour_voxels=int(np.count_nonzero(tumour_ids)),
         seeds_used=index_to_physical(liver_label, grid.coords(np.array(seed_flat, np.int64)) + offset),
         barrier_voxels=len(barrier_flat),
         warnings=tuple(warnings),
@@ -974,6 +1084,19 @@ def multi_resection_volumes(
         tumour_resections=tumour_resections,
         findings=tuple(findings),
     )
+
+
+def _memo(function):
+    """``function`` computed on the first call, then its result (the masks' codes: as
+    resection_volumes', 0 outside the liver, 1 remnant, 2 resected)."""
+    result = []
+
+    def once():
+        if not result:
+            result.append(function())
+        return result[0]
+
+    return once
 
 
 def _popcount(values: np.ndarray) -> np.ndarray:
