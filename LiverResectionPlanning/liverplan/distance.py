@@ -3,9 +3,10 @@
 Signed distances are VTK's (vtkImplicitPolyDataDistance: a cell locator's exact closest
 point on the triangles, signed by the angle-weighted pseudonormal, Baerentzen and Aanaes
 2005), negative inside. :class:`ClosedSurface` adds the cheap bounds that let callers
-evaluate only the points that matter (docs/algorithms.md, "Safety margins"): the nearest
-vertex distance ``d_v`` (a KD-tree) and ``h``, the largest distance from a point of a
-triangle to its nearest corner, give ``d_v - h <= d <= d_v``.
+evaluate only the points that matter (docs/algorithms.md, "Safety margins"): the distance
+``d_v`` to the nearest of the surface's vertices and of samples added on its large
+triangles (a KD-tree, :func:`surface_samples`) and ``h``, the largest distance from a
+point of the surface to its nearest sample, give ``d_v - h <= d <= d_v``.
 """
 
 from __future__ import annotations
@@ -84,8 +85,8 @@ def exact_signed(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) 
     return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
 
 
-def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
-    """Largest distance from a point of a triangle to its nearest corner.
+def _corner_bounds(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Per triangle, the largest distance from a point of it to its nearest corner (m,).
 
     At most the circumradius (the circumcentre is the farthest point from the corners
     when inside) and at most the longest edge (the triangle's diameter).
@@ -95,16 +96,69 @@ def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
     twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
-    return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
+    return np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca))
+
+
+def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
+    """Largest distance from a point of a triangle to its nearest corner (mm)."""
+    return float(np.max(_corner_bounds(points, triangles))) * (1 + 1e-9)
+
+
+#: Every point of a closed surface is within this of one of the samples its vertex bounds
+#: use (mm), unless that would take more than ``_MAX_SUBDIVISION`` squared samples per
+#: triangle (:func:`surface_samples`).
+SAMPLE_SPACING_MM = 0.5
+_MAX_SUBDIVISION = 12
+
+
+def surface_samples(points: np.ndarray, triangles: np.ndarray, *, within_mm: float) -> tuple[np.ndarray, float]:
+    """Points on a triangle mesh such that every point of it is near one of them.
+
+    Each triangle whose corner bound ``h`` exceeds ``within_mm`` is split into ``k^2``
+    similar triangles (``k = ceil(h / within_mm)``, the regular subdivision), whose
+    corners are added: each small triangle has the corner bound ``h / k``. The vertex
+    bounds ``d_v - h <= d <= d_v`` of :class:`ClosedSurface` then hold with these samples
+    for the vertices and the returned bound for ``h`` (4.9 mm on the liver of
+    liver-case-a with its own vertices; its distances were typically within 0.2 mm of
+    ``d_v``, so the coarse bound sent far too many points to exact evaluation).
+
+    Returns
+    -------
+    samples : (s, 3) float ndarray
+        The mesh's points, then the added ones (LPS mm).
+    bound_mm : float
+        Largest distance from a point of the mesh to its nearest sample.
+    """
+    corner = _corner_bounds(points, triangles)
+    levels = np.clip(np.ceil(corner / within_mm), 1, _MAX_SUBDIVISION).astype(np.int64)
+    found = [points]
+    for level in np.unique(levels[levels > 1]):
+        mine = triangles[levels == level]
+        # Barycentric (i, j) / level of the sub-grid, corners excluded (they are vertices).
+        i, j = np.meshgrid(np.arange(level + 1), np.arange(level + 1), indexing="ij")
+        corners = ((i == 0) | (i == level)) & ((j == 0) | (j == level))
+        keep = (i + j <= level) & ~corners
+        u, v = i[keep] / level, j[keep] / level
+        a, b, c = (points[mine[:, k]] for k in range(3))
+        grid = a[:, None] + u[None, :, None] * (b - a)[:, None] + v[None, :, None] * (c - a)[:, None]
+        found.append(grid.reshape(-1, 3))
+    return np.vstack(found), float(np.max(corner / levels)) * (1 + 1e-9)
 
 
 class ClosedSurface:
-    """A closed mesh with the structures the bounds need."""
+    """A closed mesh with the structures the bounds need.
+
+    ``tree`` is a KD-tree of the vertices, ``corner_bound`` (``h``) the largest distance
+    from a point of the surface to its nearest vertex; :meth:`bounds` with ``fine`` uses
+    the vertices and the samples :func:`surface_samples` adds on large triangles instead
+    (``h`` at most ``SAMPLE_SPACING_MM``), built on first use.
+    """
 
     def __init__(self, polydata, what: str) -> None:
         self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
         self.tree = cKDTree(self.points)
         self.corner_bound = _corner_bound(self.points, self.triangles)
+        self._fine = None  # (KD-tree of surface_samples, their bound), built on first use
         self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
         self.distance = _implicit_distance(self.polydata)
         corners = self.points[self.triangles]
@@ -118,22 +172,34 @@ class ClosedSurface:
         outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
         return np.sqrt(np.einsum("ij,ij->i", outside, outside))
 
-    def bounds(self, points: np.ndarray, *, beyond: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(self, points: np.ndarray, *, beyond: float = np.inf, fine: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of the unsigned distance of points to the surface.
 
         With ``beyond``, points provably farther than it get both bounds equal to it (the
-        KD-tree search then stops early: far queries are the slow ones).
+        KD-tree search then stops early: far queries are the slow ones). With ``fine``,
+        the bounds come from the surface's samples (:func:`surface_samples`): within
+        ``SAMPLE_SPACING_MM`` of each other rather than the largest triangle's size, but
+        slow for far points (many samples are nearly as close): use it with a small
+        ``beyond``.
         """
+        tree, bound = self.fine_samples() if fine else (self.tree, self.corner_bound)
         # Threads pay off only for large queries.
         workers = -1 if len(points) > 20000 else 1
         if np.isfinite(beyond):
-            upper, _ = self.tree.query(points, workers=workers, distance_upper_bound=beyond + self.corner_bound)
+            upper, _ = tree.query(points, workers=workers, distance_upper_bound=beyond + bound)
             far = ~np.isfinite(upper)
-            lower = upper - self.corner_bound
+            lower = upper - bound
             lower[far] = upper[far] = beyond
             return lower, upper
-        upper, _ = self.tree.query(points, workers=workers)
-        return upper - self.corner_bound, upper
+        upper, _ = tree.query(points, workers=workers)
+        return upper - bound, upper
+
+    def fine_samples(self) -> tuple[cKDTree, float]:
+        """KD-tree of the vertices and :func:`surface_samples`, and their bound ``h`` (mm)."""
+        if self._fine is None:
+            samples, bound = surface_samples(self.points, self.triangles, within_mm=SAMPLE_SPACING_MM)
+            self._fine = (cKDTree(samples), bound)
+        return self._fine
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
         return np.all((points >= self.low) & (points <= self.high), axis=1)
@@ -198,6 +264,7 @@ def signed_near(
     triangles: np.ndarray | None = None,
     *,
     per_vertex_band: bool = False,
+    bands: np.ndarray | None = None,
 ) -> np.ndarray:
     """Signed distances, exact within ``band_mm`` of the surface; elsewhere a value of the
     right sign whose magnitude is a lower bound above ``band_mm``.
@@ -213,10 +280,15 @@ def signed_near(
     edge by edge, so the values are exact at both ends of every edge that crosses the
     surface (what a clip along the surface interpolates), the signs everywhere. A mesh
     with a few long edges (a skirt of 25 mm triangles around 1 mm ones) then needs exact
-    distances only within about a small edge of the surface.
+    distances only within about a small edge of the surface. ``bands`` (n,) gives those
+    per-vertex edges when the caller already has them (:func:`vertex_bands`), for several
+    surfaces measured on one mesh.
     """
     if band_mm is None:
         return exact_signed(solid.distance, points)
+    if triangles is not None and len(triangles) and per_vertex_band:
+        bands = vertex_bands(points, triangles) if bands is None else bands
+        return _signed_near_per_vertex(solid, points, triangles, bands)
     if triangles is None or len(triangles) == 0:
         lower, _ = solid.bounds(points)
     else:
@@ -228,9 +300,119 @@ def signed_near(
         needed = solid.in_box(points) | near
         values[needed] = exact_signed(solid.distance, points[needed])
         return values
-    near = lower <= (_vertex_bands(points, triangles) if per_vertex_band else band_mm)
+    near = lower <= band_mm
     values[near] = exact_signed(solid.distance, points[near])
-    far = ~near & solid.in_box(points)
+    return _propagate_signs(solid, points, triangles, values, near, lower)
+
+
+#: Cell sizes, in vertex bands (median longest edge at a vertex), of the exact samples
+#: whose distances bound their neighbours' (:func:`_signed_near_per_vertex`).
+SAMPLE_LEVELS = (4.0, 2.0)
+
+
+#: Cell sizes (mm, coarse to fine) of the representatives whose bounds rule out the
+#: points of their cell at once (:func:`lower_bounds`).
+CELL_LEVELS_MM = (16.0, 8.0, 4.0)
+
+
+def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool = False) -> np.ndarray:
+    """Lower bounds of the unsigned distances of points to a surface, as tight as the
+    vertex bounds (:meth:`ClosedSurface.bounds`, with its samples when ``fine``) wherever
+    they could be at most ``needed`` (mm, one value or one per point).
+
+    Most points of a resection surface are far from the liver's boundary, a vessel or a
+    tumour, and a KD-tree query per point was most of a re-evaluation's cost. So one
+    point per cell of a coarse grid (``CELL_LEVELS_MM``, coarse to fine) is queried
+    first, and ``d(p) >= d(r) - |p - r|`` (distances are 1-Lipschitz) from its cell's
+    representative ``r`` rules out the others of its cell that are provably farther than
+    they need; only the points left are queried themselves.
+
+    Returns
+    -------
+    (n,) float ndarray, mm: at most the distance everywhere; above ``needed`` for every
+    point whose vertex bound is.
+    """
+    count = len(points)
+    needed = np.broadcast_to(np.asarray(needed, dtype=np.float64), (count,))
+    lower = np.zeros(count)
+    active = np.arange(count)
+    for size in CELL_LEVELS_MM:
+        if len(active) < 4096:
+            break
+        cells = np.floor(points[active] / size).astype(np.int64)
+        cells -= cells.min(axis=0)
+        span = cells.max(axis=0) + 1
+        keys = cells[:, 0] + span[0] * (cells[:, 1] + span[1] * cells[:, 2])
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        representatives = active[first]
+        gap = np.linalg.norm(points[active] - points[representatives][inverse], axis=1)
+        reach = float(np.max(needed[active] + gap)) * (1 + 1e-9) + 1e-9
+        bound, _ = solid.bounds(points[representatives], beyond=reach)
+        lower[active] = np.maximum(lower[active], bound[inverse] - gap)
+        active = active[lower[active] <= needed[active]]
+    if len(active):
+        # Most points need a short search; the few with a larger need (long skirt edges)
+        # are searched farther again.
+        wanted = needed[active]
+        short = min(float(wanted.max()), 3.0 * float(np.median(wanted)))
+        own, _ = solid.bounds(points[active], beyond=short * (1 + 1e-9) + 1e-9, fine=fine)
+        again = np.flatnonzero((wanted > short) & (own >= short))
+        if len(again):
+            far = float(wanted[again].max()) * (1 + 1e-9) + 1e-9
+            own[again] = solid.bounds(points[active[again]], beyond=far)[0]  # the fine tree is slow far out
+        lower[active] = np.maximum(own, lower[active])
+    return np.maximum(lower, 0.0)
+
+
+def _signed_near_per_vertex(solid: ClosedSurface, points: np.ndarray, triangles: np.ndarray, band: np.ndarray):
+    """:func:`signed_near` with a band per vertex (``band``: the longest edge at each vertex).
+
+    A vertex needs its exact distance only when its lower bound (:func:`lower_bounds`) is
+    within its band. The vertex bound ``d_v - h`` takes the mesh's largest triangle for
+    ``h`` (4.9 mm on the liver of liver-case-a where the distances are typically within
+    0.2 mm of ``d_v``), so it is refined before anything else is evaluated: one vertex per cell of a coarse grid
+    (``SAMPLE_LEVELS`` times the median band, coarse to fine) among the candidates gets its
+    exact distance, and ``|d(p)| >= |d(s)| - |p - s|`` (distances are 1-Lipschitz) from the
+    nearest samples ``s`` bounds the others. Only the candidates left within their band are
+    then evaluated: about a third of those the vertex bound alone leaves on liver-case-a.
+    """
+    lower = lower_bounds(solid, points, band)
+    typical = float(np.median(band))
+    values = lower.copy()
+    known = np.zeros(len(points), bool)
+    candidates = np.flatnonzero(lower <= band)
+    for level in SAMPLE_LEVELS:
+        if len(candidates) < 64:
+            break
+        cells = np.floor(points[candidates] / (level * typical)).astype(np.int64)
+        cells -= cells.min(axis=0)
+        span = cells.max(axis=0) + 1
+        _, first = np.unique(cells[:, 0] + span[0] * (cells[:, 1] + span[1] * cells[:, 2]), return_index=True)
+        samples = candidates[first]
+        values[samples] = exact_signed(solid.distance, points[samples])
+        known[samples] = True
+        evaluated = np.flatnonzero(known)
+        gap, nearest = cKDTree(points[evaluated]).query(points[candidates], k=min(4, len(evaluated)))
+        gap, nearest = gap.reshape(len(candidates), -1), nearest.reshape(len(candidates), -1)
+        bound = np.max(np.abs(values[evaluated[nearest]]) - gap, axis=1)
+        lower[candidates] = np.maximum(lower[candidates], bound)
+        candidates = candidates[~known[candidates] & (lower[candidates] <= band[candidates])]
+    values[candidates] = exact_signed(solid.distance, points[candidates])
+    known[candidates] = True
+    values[~known] = lower[~known]
+    return _propagate_signs(solid, points, triangles, values, known, lower)
+
+
+def _propagate_signs(solid, points, triangles, values, known, lower) -> np.ndarray:
+    """Give the vertices without an exact value (``~known``) their sign.
+
+    Every edge with an end that is not known cannot cross the surface (that end's lower
+    bound exceeds the edge's length), so each connected set of such vertices has one
+    sign: that of a known neighbour, else of one exact evaluation. Vertices outside the
+    surface's box are outside. ``values`` holds the exact values where known and the
+    magnitude's lower bound elsewhere; it is returned signed.
+    """
+    far = ~known & solid.in_box(points)
     if not far.any():
         return values
     from scipy.sparse import coo_matrix
@@ -241,13 +423,13 @@ def signed_near(
     n = len(points)
     graph = coo_matrix((np.ones(len(far_edges)), (far_edges[:, 0], far_edges[:, 1])), shape=(n, n))
     _, component = connected_components(graph, directed=False)
-    # The sign of each far component: from a near neighbour, else one exact evaluation.
+    # The sign of each far component: from a known neighbour, else one exact evaluation.
     sign = np.zeros(n)  # by component label
     mixed = edges[far[edges[:, 0]] != far[edges[:, 1]]]
     far_first = far[mixed[:, 0]]
     far_end = np.where(far_first, mixed[:, 0], mixed[:, 1])
     near_end = np.where(far_first, mixed[:, 1], mixed[:, 0])
-    keep = near[near_end]
+    keep = known[near_end]
     labels, first = np.unique(component[far_end[keep]], return_index=True)
     neighbour_sign = np.sign(values[near_end[keep][first]])
     sign[labels] = np.where(neighbour_sign == 0, 1.0, neighbour_sign)
@@ -263,12 +445,20 @@ def signed_near(
     return values
 
 
-def _vertex_bands(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+def vertex_bands(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Per vertex, the longest edge of the triangles around it (slightly enlarged), mm."""
-    corners = points[triangles]
-    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1) * (1 + 1e-9)
+    # Coordinate by coordinate: gathering (m, 3, 3) corner arrays is twice as slow.
+    x, y, z = (np.ascontiguousarray(points[:, k]) for k in range(3))
+    columns = [np.ascontiguousarray(triangles[:, c]) for c in range(3)]
+    squared = None
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        i, j = columns[a], columns[b]
+        edge = (x[j] - x[i]) ** 2 + (y[j] - y[i]) ** 2 + (z[j] - z[i]) ** 2
+        squared = edge if squared is None else np.maximum(squared, edge)
+    longest = np.sqrt(squared) * (1 + 1e-9)
     band = np.zeros(len(points))
-    np.maximum.at(band, triangles.ravel(), np.repeat(longest, 3))
+    for column in columns:
+        np.maximum.at(band, column, longest)
     return band
 
 
@@ -277,8 +467,7 @@ def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.v
     liver), cut along the mesh by linear interpolation of the exact signed distance."""
     surface, points, _ = triangle_mesh(surface, "the resection surface")
     solid = closed_surface(closed_mesh, "the liver surface")
-    edge = longest_edge(surface)
-    values = signed_near(solid, points, edge, triangles_of(surface), per_vertex_band=True)
+    values = signed_near(solid, points, np.inf, triangles_of(surface), per_vertex_band=True)
     return clip_by_values(surface, values)
 
 

@@ -28,7 +28,6 @@ from .distance import (
     clip_inside,
     closed_surface,
     exact_signed,
-    longest_edge,
     mesh_list,
     pairs_within,
     segments_cross_triangles,
@@ -37,6 +36,7 @@ from .distance import (
     triangle_areas,
     triangle_mesh,
     unique_edges,
+    vertex_bands,
 )
 from .errors import InputError
 from .geometry import points_of, triangles_of
@@ -389,12 +389,13 @@ def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) 
             f"vessels must be a dict of name -> closed vtkPolyData, got {type(vessels).__name__}"
         )
     cut, points, triangles = _in_liver_surface(surface, liver)
-    edge = longest_edge(cut)
+    bands = vertex_bands(points, triangles)  # the same mesh for every vessel
     contacts: list[VesselContact] = []
     for name, mesh in vessels.items():
         solid = closed_surface(mesh, f"the {name} vessel")
         # Exact values where the clip interpolates (within an edge of the vessel).
-        section = clip_by_values(cut, signed_near(solid, points, edge, triangles, per_vertex_band=True))
+        values = signed_near(solid, points, np.inf, triangles, per_vertex_band=True, bands=bands)
+        section = clip_by_values(cut, values)
         contacts.extend(_sections(str(name), section, min_area_mm2))
     return contacts
 

@@ -81,3 +81,81 @@ def test_tumour_voxels_are_reused_until_the_tumour_changes(demo):
             first.remnant_voxels,
             first.tumour_ml,
         )
+
+
+def test_surface_samples_are_within_their_bound_of_every_surface_point(demo):
+    from liverplan.distance import SAMPLE_SPACING_MM, surface_samples
+
+    case, _ = demo
+    solid = ClosedSurface(case.liver, "the liver")
+    samples, bound = surface_samples(solid.points, solid.triangles, within_mm=SAMPLE_SPACING_MM)
+    assert bound <= SAMPLE_SPACING_MM * (1 + 1e-6) < solid.corner_bound
+    rng = np.random.default_rng(3)
+    chosen = solid.triangles[rng.integers(0, len(solid.triangles), 50000)]
+    r, s = rng.random((2, len(chosen)))
+    flip = r + s > 1
+    r[flip], s[flip] = 1 - r[flip], 1 - s[flip]
+    a, b, c = (solid.points[chosen[:, k]] for k in range(3))
+    on_surface = a + r[:, None] * (b - a) + s[:, None] * (c - a)
+    from scipy.spatial import cKDTree
+
+    gap = cKDTree(samples).query(on_surface)[0]
+    assert gap.max() <= bound
+    # The fine bounds bracket the exact distance, and are tighter than the vertex bounds.
+    points = rng.uniform(solid.low - 10.0, solid.high + 10.0, (3000, 3))
+    exact = np.abs(exact_signed(solid.distance, points))
+    for fine in (False, True):
+        lower, upper = solid.bounds(points, fine=fine)
+        assert np.all(lower <= exact + 1e-9) and np.all(exact <= upper + 1e-9)
+    assert np.mean(upper - lower) < 0.5 * solid.corner_bound
+
+
+def test_lower_bounds_are_bounds_and_tight_where_needed(demo):
+    from liverplan.distance import lower_bounds
+
+    case, plan = demo
+    solid = ClosedSurface(case.liver, "the liver")
+    points = points_of(plan.surface_mesh)
+    exact = np.abs(exact_signed(solid.distance, points))
+    needed = np.where(np.arange(len(points)) % 2 == 0, 1.5, 6.0)
+    lower = lower_bounds(solid, points, needed)
+    assert np.all(lower <= exact + 1e-9)
+    # Wherever the point's own vertex bound could be within its need, it is that bound.
+    own, _ = solid.bounds(points)
+    close = own <= needed
+    assert close.sum() > 1000 and (~close).sum() > 1000
+    assert np.all(lower[close] >= own[close] - 1e-9)
+    # Elsewhere it may be looser, but it still proves the point farther than it needs.
+    assert np.all(lower[~close] > needed[~close])
+
+
+@pytest.mark.data
+def test_clips_of_the_real_case_are_those_of_exact_distances_everywhere(case_a):
+    """The liver clip and the vessel sections with few exact distances are the clips by
+    the exact signed distance of every vertex."""
+    from liverplan import contour, geometry
+    from liverplan.distance import clip_by_values, clip_inside
+
+    _, p_external = contour.initial_reference_points(case_a.liver, case_a.tumours)
+    centre = geometry.centre_of_mass(case_a.tumours[0])
+    direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+    p_external = centre + 60.0 * direction
+    radius = np.linalg.norm(geometry.points_of(case_a.tumours[0]) - p_external, axis=1).max() + 10.0
+    plan = plan_resection(case_a, p_internal=p_external - radius * direction, p_external=p_external, power=0.99)
+    mesh = plan.surface_mesh
+    liver = closed_surface(case_a.liver, "the liver")
+    fast = clip_inside(mesh, case_a.liver)
+    exact = clip_by_values(mesh, exact_signed(liver.distance, points_of(mesh)))
+    np.testing.assert_array_equal(points_of(fast), points_of(exact))
+    np.testing.assert_array_equal(triangles_of(fast), triangles_of(exact))
+    points, triangles = points_of(fast), triangles_of(fast)
+    for name, vessel in case_a.vessels.items():
+        solid = closed_surface(vessel, name)
+        everywhere = exact_signed(solid.distance, points)
+        values = signed_near(solid, points, np.inf, triangles, per_vertex_band=True)
+        np.testing.assert_array_equal(np.sign(values), np.sign(everywhere))
+        section = clip_by_values(fast, values)
+        assert section.GetNumberOfPolys() > 0, name
+        np.testing.assert_array_equal(points_of(section), points_of(clip_by_values(fast, everywhere)))
+        # Fewer than a tenth of the vertices took an exact distance.
+        assert np.count_nonzero(values == everywhere) < 0.1 * len(points)
