@@ -28,6 +28,7 @@ from .distance import (
     clip_inside,
     closed_surface,
     exact_signed,
+    lower_bounds,
     mesh_list,
     pairs_within,
     segments_cross_triangles,
@@ -289,7 +290,13 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
 
 
 def margin_map(
-    surface, tumours, *, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0, exact_within_mm: float | None = None
+    surface,
+    tumours,
+    *,
+    threshold_mm: float = 10.0,
+    uncertainty_mm: float = 5.0,
+    exact_within_mm: float | None = None,
+    exact_below_mm: float | None = None,
 ) -> vtk.vtkPolyData:
     """The resection surface with per-point distances to the tumours, for risk display.
 
@@ -307,6 +314,16 @@ def margin_map(
         d``, :meth:`ClosedSurface.bounds`), take no exact distance: they get the
         distance to the nearest tumour vertex ``d_v``, at least ``exact_within_mm`` and
         at most their distance plus ``h``, so their risk class (0) is right.
+    exact_below_mm : float, optional
+        With it (the plan's evaluation passes the threshold), distances are exact below
+        it and wherever the bounds cannot prove the risk class; elsewhere (up to
+        ``exact_within_mm``, which is then at least threshold + uncertainty) a vertex
+        gets the middle of its vertex bounds (:meth:`ClosedSurface.bounds`): within
+        ``h / 2`` of its distance (1.1 mm on liver-case-a's tumour) and in its exact
+        risk class. Vertices without a tumour vertex within ``exact_within_mm + h`` get
+        a lower bound of at least ``exact_within_mm``. A third of the exact evaluations
+        on liver-case-a (docs/performance.md): the map is what is shown, the margins
+        are measured by :func:`safety_margins`.
 
     Returns
     -------
@@ -322,9 +339,14 @@ def margin_map(
     surface, points, _ = triangle_mesh(surface, "the resection surface")
     tumour_list = mesh_list(tumours, "tumours")
     reach = np.inf if exact_within_mm is None else float(exact_within_mm)
-    distance = np.full(len(points), np.inf)
-    for number, mesh in enumerate(tumour_list):
-        solid = closed_surface(mesh, f"tumour {number + 1}")
+    solids = [closed_surface(mesh, f"tumour {number + 1}") for number, mesh in enumerate(tumour_list)]
+    if exact_below_mm is not None:
+        steps = np.array([0.0, threshold_mm, threshold_mm + uncertainty_mm])
+        reach = max(reach, float(steps[-1]))
+        distance = _bounded_map(points, solids, reach=reach, below=float(exact_below_mm), steps=steps)
+    else:
+        distance = np.full(len(points), np.inf)
+    for solid in solids if exact_below_mm is None else ():
         # Points whose lower bound is beyond the reach keep the vertex distance (an upper
         # bound within h); the others, the part near the tumour, take an exact distance.
         lower, upper = solid.bounds(points)
@@ -345,6 +367,43 @@ def margin_map(
     output.GetPointData().AddArray(values)
     output.GetPointData().SetActiveScalars(DISTANCE_ARRAY)
     return output
+
+
+def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, steps: np.ndarray) -> np.ndarray:
+    """Distances to the nearest tumour for :func:`margin_map` with ``exact_below_mm``.
+
+    Per tumour, bounds ``lower <= d <= upper`` (the vertex bounds where the distance may
+    be within ``reach``; exact in the tumour's box, where the sign is in doubt); the
+    nearest tumour's distance lies in ``[min lower, min upper]``. A vertex whose
+    interval starts at ``below`` or more and lies in one risk class (``steps``: 0,
+    threshold, threshold + uncertainty) keeps the interval's middle; the others are
+    evaluated exactly, for each tumour that can be the nearest.
+    """
+    count = len(points)
+    lowers, uppers = np.empty((len(solids), count)), np.full((len(solids), count), np.inf)
+    known = np.zeros((len(solids), count), bool)
+    for k, solid in enumerate(solids):
+        lower = np.maximum(lower_bounds(solid, points, reach), solid.box_distance(points))
+        close = np.flatnonzero(lower <= reach)
+        low, high = solid.bounds(points[close], beyond=reach)
+        missing = (low == reach) & (high == reach)  # no vertex near enough: no upper bound
+        lower[close] = np.maximum(lower[close], low)
+        uppers[k, close] = np.where(missing, np.inf, high)
+        boxed = np.flatnonzero(solid.in_box(points))
+        lower[boxed] = uppers[k, boxed] = exact_signed(solid.distance, points[boxed])
+        known[k, boxed] = True
+        lowers[k] = lower
+    low, high = lowers.min(axis=0), uppers.min(axis=0)
+    classes = np.searchsorted(steps, low, side="right"), np.searchsorted(steps, high, side="right")
+    distance = np.where(np.isfinite(high), 0.5 * (low + high), low)
+    undecided = np.flatnonzero((low < below) | (classes[0] != classes[1]))
+    for k, solid in enumerate(solids):
+        # Only a tumour whose lower bound is within the nearest's upper bound can be the nearest.
+        wanted = undecided[~known[k, undecided] & (lowers[k, undecided] <= high[undecided])]
+        lowers[k, wanted] = exact_signed(solid.distance, points[wanted])
+        known[k, wanted] = True
+    distance[undecided] = lowers[:, undecided].min(axis=0)
+    return distance
 
 
 def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtk.vtkColorTransferFunction:

@@ -477,6 +477,7 @@ def _evaluate(
     mesh = timer.run(
         "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm,
         exact_within_mm=parameters.margin_threshold_mm + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
+        exact_below_mm=parameters.margin_threshold_mm,
     )
     contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
     timer.done()

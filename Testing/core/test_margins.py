@@ -316,3 +316,38 @@ def test_margin_map_is_exact_within_its_reach_and_bounded_beyond(fine_tumour):
 
     slack = closed_surface(fine_tumour, "tumour").corner_bound
     assert np.all(values[~within] >= 20.0) and np.all(values[~within] <= exact[~within] + slack)
+
+
+@pytest.mark.parametrize("threshold", [6.0, 10.0, 14.0])
+def test_bounded_margin_map_has_exact_classes_and_exact_distances_below_the_threshold(threshold):
+    """Two analytic spheres, a plane through one of them: the map with few exact
+    distances has the exact map's risk classes, its exact values below the threshold,
+    and values within h / 2 elsewhere within the reach."""
+    from vtk.util import numpy_support
+
+    from liverplan.distance import closed_surface
+
+    first = phantom.sphere_mesh(TUMOUR_CENTRE, TUMOUR_RADIUS, resolution=48)
+    second = phantom.sphere_mesh(TUMOUR_CENTRE + (0.0, 40.0, 0.0), 8.0, resolution=32)
+    surface = plane_patch(TUMOUR_CENTRE + (10.0, 0, 0), (1, 0, 0), 120.0, 161)
+    reach = threshold + 10.0
+
+    def arrays(mapped):
+        data = mapped.GetPointData()
+        return (numpy_support.vtk_to_numpy(data.GetArray(DISTANCE_ARRAY)),
+                numpy_support.vtk_to_numpy(data.GetArray("MarginRisk")))
+
+    exact, exact_risk = arrays(margin_map(surface, [first, second], threshold_mm=threshold))
+    values, risk = arrays(
+        margin_map(surface, [first, second], threshold_mm=threshold, exact_within_mm=reach, exact_below_mm=threshold)
+    )
+    assert (exact < 0).any() and (exact > reach).any() and len(np.unique(exact_risk)) == 4
+    np.testing.assert_array_equal(risk, exact_risk)
+    below = exact < threshold
+    np.testing.assert_array_equal(values[below], exact[below])
+    slack = max(closed_surface(m, "tumour").corner_bound for m in (first, second)) / 2
+    within = exact < reach
+    assert np.all(np.abs(values[within] - exact[within]) <= slack + 1e-9)
+    assert np.all(values[~within] >= reach - slack - 1e-9)
+    # Fewer exact evaluations: most of the values within the reach are not exact.
+    assert np.count_nonzero(values[within & ~below] == exact[within & ~below]) < 0.5 * np.count_nonzero(within & ~below)
