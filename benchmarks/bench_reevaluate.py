@@ -165,11 +165,11 @@ def summary() -> list[str]:
     for liver in scaled_livers(case.liver):
         scaled = replace(case, liver=liver)
         counts.append(liver.GetNumberOfPolys())
-        today.append(_median_ms(lambda: edited.reevaluate(scaled), SCALING_REPEAT))
-        before.append(_median_ms(lambda: baseline_evaluate(edited, scaled), SCALING_REPEAT))
+        today.append(_median_ms(lambda scaled=scaled: edited.reevaluate(scaled), SCALING_REPEAT))
+        before.append(_median_ms(lambda scaled=scaled: baseline_evaluate(edited, scaled), SCALING_REPEAT))
         distance._closed_surfaces.clear()  # one large liver at a time in memory
         volumetry._labelmaps.clear()
-    lines.append("re-evaluation vs liver triangles (median of %d, ms): " % SCALING_REPEAT + "; ".join(
+    lines.append(f"re-evaluation vs liver triangles (median of {SCALING_REPEAT}, ms): " + "; ".join(
         f"{n:,}: {t:.0f} (baseline {b:.0f})" for n, t, b in zip(counts, today, before)
     ))
     lines.append(f"exponent k of time ~ n^k over {counts[0]:,}-{counts[-1]:,} triangles: "

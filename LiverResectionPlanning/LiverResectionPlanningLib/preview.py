@@ -2,10 +2,11 @@
 
 Volumes, exact margins and vessel contacts wait for the end of the drag (the scene logic
 debounces them). While the mouse moves, :class:`DragPreviews` keeps one
-:class:`liverplan.preview.DragPreview` per plan: built at the first move (its tumour
-distance fields take about 2 s on liver-case-a), then each move costs milliseconds
-(docs/performance.md). It is rebuilt when the case, the margin threshold or the
-uncertainty band change.
+:class:`liverplan.preview.DragPreview` per plan: the scene logic builds it with
+:meth:`DragPreviews.prepare` when it shows a planned or evaluated plan (its tumour
+distance fields take about 2 s on liver-case-a, once per case), so the first move of a
+drag costs what the others cost: milliseconds (docs/performance.md). It is rebuilt when
+the case, the margin threshold or the uncertainty band change.
 """
 
 from __future__ import annotations
@@ -26,6 +27,13 @@ class DragPreviews:
     def __init__(self) -> None:
         self._previews: dict[str, tuple[object, float, float, DragPreview]] = {}
         self._grids: dict[str, vtk.vtkPolyData] = {}
+        #: DragPreview objects built so far (each builds or reuses its tumours' fields).
+        self.builds = 0
+
+    def prepare(self, plan_id: str, plan, case, *, uncertainty_mm: float) -> None:
+        """Build the preview of a plan before its first move (or bring it to the plan's
+        surface): what :meth:`show` would build at the first move of a drag."""
+        self.show(plan_id, plan, case, uncertainty_mm=uncertainty_mm)
 
     def show(self, plan_id: str, plan, case, *, uncertainty_mm: float) -> vtk.vtkPolyData:
         """The mesh (LPS) of ``plan.surface`` with ``DistanceToTumour_mm`` and ``MarginRisk``
@@ -38,6 +46,7 @@ class DragPreviews:
         cached = self._previews.get(plan_id)
         if cached is None or cached[0] is not case or cached[1:3] != (threshold, float(uncertainty_mm)):
             drag = DragPreview(plan, case, uncertainty_mm=uncertainty_mm, resolution=PREVIEW_RESOLUTION)
+            self.builds += 1
             self._previews[plan_id] = (case, threshold, float(uncertainty_mm), drag)
             return drag.result.mesh
         return cached[3].set_surface(plan.surface).mesh

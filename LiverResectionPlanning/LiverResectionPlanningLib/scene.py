@@ -272,8 +272,16 @@ class ResectionPlanningSceneLogic:
                 resectogram_view.show_plan_resectograms(self.scene, plan_node, plan, self.case_of(plan_node))
         finally:
             self._updating = False
+        self._prepare_preview(plan_node, plan, uncertainty)
         self._observe(nodes)
         return nodes
+
+    def _prepare_preview(self, plan_node, plan: ResectionPlan, uncertainty_mm: float) -> None:
+        """Build the drag preview now, with the plan, not at the first move of a drag."""
+        try:
+            self._previews.prepare(plan_node.GetID(), plan, self.case_of(plan_node), uncertainty_mm=uncertainty_mm)
+        except LiverPlanError as exc:  # a drag shows the surface without colours and says why
+            log.info("no drag preview of %s: %s", plan_node.GetName(), exc)
 
     def warnings_of(self, plan_nodes, plan: ResectionPlan | None = None) -> list[str]:
         """The plan's warnings after those of its case (input repairs, a tumour partly
@@ -305,6 +313,7 @@ class ResectionPlanningSceneLogic:
         model_display = nodes.resection_model.GetDisplayNode()
         if model_display is not None and model_display.GetScalarVisibility():
             model_display.SetScalarRange(-1.0, top)
+        self._prepare_preview(nodes.plan_node, self.plan_of(nodes), float(uncertainty_mm))
 
     def show_parts(self, plan_nodes, *, resected: bool = True, remnant: bool = True, opacity: float = 0.4) -> None:
         """Show or hide the resected part and the remnant (see :func:`display.show_result_parts`)."""

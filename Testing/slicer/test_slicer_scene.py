@@ -560,3 +560,42 @@ def test_closing_the_scene_forgets_its_plans(scene, asymmetric_case):
     assert nodes.plan_node.GetID() == plan_id
     logic.move_control_point(nodes, 1, 1, logic.plan_of(nodes).surface.control_points[1, 1] + 1.0)
     assert len(queued) == 1
+
+
+def test_the_drag_preview_is_built_with_the_plan_not_at_the_first_move(scene, asymmetric_case):
+    """Creating a plan builds its drag preview; the moves of a drag, and of the next drag
+    after the evaluation, reuse it and its tumour distance fields, and show the exact risk
+    classes below the threshold."""
+    from liverplan import margins
+    from liverplan import preview as core_preview
+
+    queued = []
+    logic = ResectionPlanningSceneLogic(scene, schedule=lambda delay_ms, callback: queued.append(callback))
+    inputs = logic.add_case(asymmetric_case)
+    line = logic.place_reference_points(asymmetric_case)
+    nodes = logic.create_plan(inputs, reference_line=line, **OPTIONS)
+    assert logic._previews.builds == 1
+    fields = dict(core_preview._fields)
+    assert fields  # the tumour's distance field exists before any move
+    plan = logic.plan_of(nodes)
+    point = plan.surface.control_points[1, 2]
+    _, p_external = adapters.line_endpoints(line)
+    away = (point - p_external) / np.linalg.norm(point - p_external)
+    for drag in range(2):
+        for step in (3.0, 6.0):
+            logic.move_control_point(nodes, 1, 2, point + (step + 6.0 * drag) * away)
+            assert logic._previews.builds == 1
+            assert core_preview._fields.keys() == fields.keys()
+            assert all(core_preview._fields[key][1] is fields[key][1] for key in fields)
+        # What the model shows is the preview of the moved surface, classed as the exact map.
+        moved = plan.with_control_point(1, 2, point + (6.0 + 6.0 * drag) * away).surface
+        exact = margins.margin_map(moved.mesh((60, 60)), logic.case_of(nodes).tumours, threshold_mm=10.0)
+        shown = nodes.resection_model.GetPolyData().GetPointData()
+        risk = numpy_support.vtk_to_numpy(shown.GetArray("MarginRisk"))
+        exact_risk = numpy_support.vtk_to_numpy(exact.GetPointData().GetArray("MarginRisk"))
+        below = exact_risk >= 2
+        assert below.any() and np.array_equal(risk >= 2, below)
+        for callback in queued:
+            callback()
+        queued.clear()
+        assert logic.full_evaluations == drag + 1 and logic._previews.builds == 1
