@@ -315,7 +315,7 @@ SAMPLE_LEVELS = (4.0, 2.0)
 CELL_LEVELS_MM = (16.0, 8.0, 4.0)
 
 
-def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool = False) -> np.ndarray:
+def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool = False, upper: bool = False):
     """Lower bounds of the unsigned distances of points to a surface, as tight as the
     vertex bounds (:meth:`ClosedSurface.bounds`, with its samples when ``fine``) wherever
     they could be at most ``needed`` (mm, one value or one per point).
@@ -330,11 +330,14 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool
     Returns
     -------
     (n,) float ndarray, mm: at most the distance everywhere; above ``needed`` for every
-    point whose vertex bound is.
+    point whose vertex bound is. With ``upper``, also the vertex upper bounds ``d_v`` (n,)
+    of the points queried themselves (inf for the others and for points with no vertex
+    within their need plus ``h``).
     """
     count = len(points)
     needed = np.broadcast_to(np.asarray(needed, dtype=np.float64), (count,))
     lower = np.zeros(count)
+    highest = np.full(count, np.inf)
     active = np.arange(count)
     for size in CELL_LEVELS_MM:
         if len(active) < 4096:
@@ -355,13 +358,18 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool
         # are searched farther again.
         wanted = needed[active]
         short = min(float(wanted.max()), 3.0 * float(np.median(wanted)))
-        own, _ = solid.bounds(points[active], beyond=short * (1 + 1e-9) + 1e-9, fine=fine)
+        reach = short * (1 + 1e-9) + 1e-9
+        own, high = solid.bounds(points[active], beyond=reach, fine=fine)
+        high[(own == reach) & (high == reach)] = np.inf  # nothing within reach: no upper bound
         again = np.flatnonzero((wanted > short) & (own >= short))
         if len(again):
-            far = float(wanted[again].max()) * (1 + 1e-9) + 1e-9
-            own[again] = solid.bounds(points[active[again]], beyond=far)[0]  # the fine tree is slow far out
+            reach = float(wanted[again].max()) * (1 + 1e-9) + 1e-9
+            own[again], high[again] = solid.bounds(points[active[again]], beyond=reach)  # the fine tree is slow far out
+            high[again[(own[again] == reach) & (high[again] == reach)]] = np.inf
         lower[active] = np.maximum(own, lower[active])
-    return np.maximum(lower, 0.0)
+        highest[active] = high
+    lower = np.maximum(lower, 0.0)
+    return (lower, highest) if upper else lower
 
 
 def _signed_near_per_vertex(solid: ClosedSurface, points: np.ndarray, triangles: np.ndarray, band: np.ndarray):

@@ -383,12 +383,8 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
     lowers, uppers = np.empty((len(solids), count)), np.full((len(solids), count), np.inf)
     known = np.zeros((len(solids), count), bool)
     for k, solid in enumerate(solids):
-        lower = np.maximum(lower_bounds(solid, points, reach), solid.box_distance(points))
-        close = np.flatnonzero(lower <= reach)
-        low, high = solid.bounds(points[close], beyond=reach)
-        missing = (low == reach) & (high == reach)  # no vertex near enough: no upper bound
-        lower[close] = np.maximum(lower[close], low)
-        uppers[k, close] = np.where(missing, np.inf, high)
+        lower, uppers[k] = lower_bounds(solid, points, reach, upper=True)
+        lower = np.maximum(lower, solid.box_distance(points))
         boxed = np.flatnonzero(solid.in_box(points))
         lower[boxed] = uppers[k, boxed] = exact_signed(solid.distance, points[boxed])
         known[k, boxed] = True

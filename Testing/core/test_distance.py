@@ -159,3 +159,65 @@ def test_clips_of_the_real_case_are_those_of_exact_distances_everywhere(case_a):
         np.testing.assert_array_equal(points_of(section), points_of(clip_by_values(fast, everywhere)))
         # Fewer than a tenth of the vertices took an exact distance.
         assert np.count_nonzero(values == everywhere) < 0.1 * len(points)
+
+
+def _numbers(plan):
+    """Every number of an evaluation, and the margin map's arrays."""
+    from vtk.util import numpy_support
+
+    data = plan.surface_mesh.GetPointData()
+    return (
+        plan.volumes,
+        [tuple(np.atleast_1d(getattr(m, f)).tolist() for f in m.__dataclass_fields__) for m in plan.margins],
+        [tuple(np.atleast_1d(getattr(c, f)).tolist() for f in c.__dataclass_fields__) for c in plan.vessel_contacts],
+        numpy_support.vtk_to_numpy(data.GetArray("DistanceToTumour_mm")).tolist(),
+        numpy_support.vtk_to_numpy(data.GetArray("MarginRisk")).tolist(),
+    )
+
+
+def _empty_caches():
+    from liverplan import distance, preview, volumetry
+
+    distance._closed_surfaces.clear()
+    volumetry._labelmaps.clear()
+    volumetry._voxelised.clear()
+    preview._fields.clear()
+
+
+def _edited(plan, step_mm: float):
+    normal = plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
+    return plan.with_control_point(1, 1, plan.surface.control_points[1, 1] + step_mm * normal)
+
+
+def test_cached_and_uncached_evaluations_give_identical_numbers():
+    case = phantom.ellipsoid_case(tumours=(((50.0, -15.0, 10.0), 12.0),))
+    plan = plan_resection(case, placement="paper")
+    edited = _edited(plan, 4.0)
+    _empty_caches()
+    cold = _numbers(edited.reevaluate(case))
+    warm = _numbers(edited.reevaluate(case))
+    assert cold == warm
+    # Edits after the caches are full give the numbers of a fresh plan on a fresh case.
+    for step in (-3.0, 6.0):
+        after_fill = _numbers(_edited(plan, step).reevaluate(case))
+        _empty_caches()
+        fresh_case = phantom.ellipsoid_case(tumours=(((50.0, -15.0, 10.0), 12.0),))
+        fresh = _numbers(_edited(plan_resection(fresh_case, placement="paper"), step).reevaluate(fresh_case))
+        assert after_fill == fresh
+
+
+@pytest.mark.data
+def test_cached_and_uncached_evaluations_of_the_real_case_are_identical(case_a):
+    from liverplan import contour, geometry
+
+    _, p_external = contour.initial_reference_points(case_a.liver, case_a.tumours)
+    centre = geometry.centre_of_mass(case_a.tumours[0])
+    direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+    p_external = centre + 60.0 * direction
+    radius = np.linalg.norm(geometry.points_of(case_a.tumours[0]) - p_external, axis=1).max() + 10.0
+    plan = plan_resection(case_a, p_internal=p_external - radius * direction, p_external=p_external, power=0.99)
+    edited = _edited(plan, 3.0)
+    warm = edited.reevaluate(case_a)
+    assert len(warm.vessel_contacts) > 0 and warm.margins[0].min_mm > 0
+    _empty_caches()
+    assert _numbers(edited.reevaluate(case_a)) == _numbers(warm)
