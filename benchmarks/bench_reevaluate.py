@@ -92,7 +92,7 @@ def baseline_evaluate(plan, case) -> dict:
     )
     contacts = run("vessel contacts", margins.vessel_contacts, inside, case.vessels)
     return {"volumetry": volumes, "margins": found, "vessel_contacts": contacts, "surface_mesh": mapped,
-            "timings": timings}
+            "timings": timings}  # fmt: skip
 
 
 def edited_plan(case):
@@ -133,47 +133,65 @@ def scaled_livers(liver: vtk.vtkPolyData) -> list[vtk.vtkPolyData]:
     return meshes
 
 
-def _median_ms(function, repeat: int) -> float:
-    function()  # warm-up: builds the case's structures once
-    times = []
+def interleaved(today, baseline, repeat: int) -> tuple[list[float], list[float], list[dict], list[dict]]:
+    """Wall times (ms) of ``today()`` and ``baseline()`` called in turn ``repeat`` times after
+    one warm-up each (the machine's load then weighs on both alike), and their stage timings."""
+    today(), baseline()  # warm-up: builds the case's structures once
+    times, before, stages_today, stages_before = [], [], [], []
     for _ in range(repeat):
         start = time.perf_counter()
-        function()
+        result = today()
         times.append(1000.0 * (time.perf_counter() - start))
-    return statistics.median(times)
+        stages_today.append(result.timings)
+        start = time.perf_counter()
+        result = baseline()
+        before.append(1000.0 * (time.perf_counter() - start))
+        stages_before.append(result["timings"])
+    return times, before, stages_today, stages_before
 
 
 def _exponent(counts, times) -> float:
     return float(np.polyfit(np.log(counts), np.log(times), 1)[0])
 
 
-def summary() -> list[str]:
+def summary(repeat: int = 7) -> list[str]:
     case_dir = _case_dir()
     if case_dir is None:
         return []
     case = io.read_case(case_dir)
     edited = edited_plan(case)
-    lines = []
-    # Per-stage times of one re-evaluation each (after the rows' warm-up).
-    new = edited.reevaluate(case)
-    old = baseline_evaluate(edited, case)
-    stages_ms = "; ".join(
-        f"{name} {1000 * new.timings.get(name, 0):.0f} / {1000 * seconds:.0f}" for name, seconds in old["timings"].items()
+    times, before, stages_today, stages_before = interleaved(
+        lambda: edited.reevaluate(case), lambda: baseline_evaluate(edited, case), repeat
     )
-    lines.append(f"per stage, today / baseline (ms, one run): {stages_ms}")
-    counts, today, before = [], [], []
+    median, median_before = statistics.median(times), statistics.median(before)
+    lines = [
+        f"plan.reevaluate liver-case-a, interleaved with the baseline (median of {repeat}): {median:.0f} ms "
+        f"(min {min(times):.0f}) against {median_before:.0f} ms (min {min(before):.0f}): "
+        f"{median_before / median:.1f}x",
+    ]
+    parts = []
+    for name in stages_before[0]:
+        now = statistics.median(1000.0 * t.get(name, 0.0) for t in stages_today)
+        then = statistics.median(1000.0 * t[name] for t in stages_before)
+        parts.append(f"{name} {now:.0f} / {then:.0f}")
+    lines.append("per stage, median ms today / baseline: " + "; ".join(parts))
+    counts, today, baseline = [], [], []
     for liver in scaled_livers(case.liver):
         scaled = replace(case, liver=liver)
         counts.append(liver.GetNumberOfPolys())
-        today.append(_median_ms(lambda scaled=scaled: edited.reevaluate(scaled), SCALING_REPEAT))
-        before.append(_median_ms(lambda scaled=scaled: baseline_evaluate(edited, scaled), SCALING_REPEAT))
+        now, then, _, _ = interleaved(
+            lambda scaled=scaled: edited.reevaluate(scaled), lambda scaled=scaled: baseline_evaluate(edited, scaled),
+            SCALING_REPEAT,
+        )
+        today.append(statistics.median(now))
+        baseline.append(statistics.median(then))
         distance._closed_surfaces.clear()  # one large liver at a time in memory
         volumetry._labelmaps.clear()
     lines.append(f"re-evaluation vs liver triangles (median of {SCALING_REPEAT}, ms): " + "; ".join(
-        f"{n:,}: {t:.0f} (baseline {b:.0f})" for n, t, b in zip(counts, today, before)
+        f"{n:,}: {t:.0f} (baseline {b:.0f})" for n, t, b in zip(counts, today, baseline)
     ))
     lines.append(f"exponent k of time ~ n^k over {counts[0]:,}-{counts[-1]:,} triangles: "
-                 f"{_exponent(counts, today):.2f} (baseline {_exponent(counts, before):.2f})")
+                 f"{_exponent(counts, today):.2f} (baseline {_exponent(counts, baseline):.2f})")
     return lines
 
 

@@ -40,7 +40,7 @@ from .distance import (
     vertex_bands,
 )
 from .errors import InputError
-from .geometry import points_of, triangles_of
+from .geometry import points_of, polydata_from_arrays, triangles_of
 
 __all__ = [
     "Margin",
@@ -450,7 +450,12 @@ def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) 
         solid = closed_surface(mesh, f"the {name} vessel")
         # Exact values where the clip interpolates (within an edge of the vessel).
         values = signed_near(solid, points, np.inf, triangles, per_vertex_band=True, bands=bands)
-        section = clip_by_values(cut, values)
+        # Only triangles with a corner in the vessel have a part in it: clip those alone.
+        touching = np.any(values[triangles] <= 0, axis=1)
+        if not touching.any():
+            continue
+        piece = polydata_from_arrays(points, triangles[touching])
+        section = clip_by_values(piece, values)
         contacts.extend(_sections(str(name), section, min_area_mm2))
     return contacts
 
