@@ -410,14 +410,19 @@ class ResectionPlanningSceneLogic:
         self._show_preview(plan_id)
         self._debounce(plan_id, lambda: self._run_edit(plan_id, full=self._live(plan_id)))
 
-    def _show_preview(self, plan_id: str) -> None:
-        """The dragged surface and its margin colours, at once (no volumes, no contacts)."""
+    def _show_preview(self, plan_id: str, *, replanned: bool = False) -> None:
+        """The dragged surface and its margin colours, at once (no volumes, no contacts);
+        ``replanned``: the surface fitted to the moved reference points (no evaluation)."""
         if self.scene.GetNodeByID(plan_id) is None:
             return
         nodes = self.nodes_of(plan_id)
         self._updating = True
         try:
-            plan = self._edited_plan(nodes)
+            if replanned:
+                parameters = {**self.plan_of(nodes).parameters.to_dict(), "evaluate": False}
+                plan = self._plan_from_scene(nodes.plan_node, parameters)
+            else:
+                plan = self._edited_plan(nodes)
             threshold = plan.parameters.margin_threshold_mm
             uncertainty = float(nodes.plan_node.GetAttribute(_PREFIX + "MarginUncertaintyMm") or 0.0)
             mesh = self._previews.show(plan_id, plan, self.case_of(nodes), uncertainty_mm=uncertainty)
@@ -431,6 +436,7 @@ class ResectionPlanningSceneLogic:
 
     def _on_reference_edited(self, plan_id: str) -> None:
         if not self._updating and self._live(plan_id):
+            self._show_preview(plan_id, replanned=True)
             self._debounce(plan_id, lambda: self._run_edit(plan_id, replan=True))
 
     def _debounce(self, plan_id: str, callback: Callable) -> None:

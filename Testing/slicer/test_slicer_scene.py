@@ -599,3 +599,24 @@ def test_the_drag_preview_is_built_with_the_plan_not_at_the_first_move(scene, as
             callback()
         queued.clear()
         assert logic.full_evaluations == drag + 1 and logic._previews.builds == 1
+
+
+def test_a_reference_point_move_previews_the_refitted_surface_with_the_built_preview(scene, asymmetric_case):
+    queued = []
+    logic = ResectionPlanningSceneLogic(scene, schedule=lambda delay_ms, callback: queued.append(callback))
+    inputs = logic.add_case(asymmetric_case)
+    line = logic.place_reference_points(asymmetric_case)
+    nodes = logic.create_plan(inputs, reference_line=line, **OPTIONS)
+    assert logic._previews.builds == 1
+    p_internal, p_external = adapters.line_endpoints(line)
+    closer = p_internal + 0.9 * (p_external - p_internal)
+    adapters.set_markups_points(line, [p_internal, closer])
+    assert logic.previews == 1 and logic._previews.builds == 1 and len(queued) == 1
+    # The model shows the surface plan_resection fits to the moved points (not yet evaluated).
+    direct = liverplan.plan_resection(
+        asymmetric_case, p_internal=p_internal, p_external=closer, evaluate=False, **OPTIONS
+    )
+    expected = points_of(direct.surface.mesh((60, 60))) * FLIP
+    shown = numpy_support.vtk_to_numpy(nodes.resection_model.GetPolyData().GetPoints().GetData())
+    np.testing.assert_allclose(shown, expected, atol=1e-6)
+    assert nodes.resection_model.GetPolyData().GetPointData().GetArray("MarginRisk") is not None
