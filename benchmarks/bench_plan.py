@@ -113,6 +113,10 @@ def stages():
              lambda: drag(slicer_preview)),
             ("preview baseline: edit + new 60x60 mesh + exact margin_map (the scene's preview before)",
              lambda: old_frame((60, 60))),
+            ("preview of a reference-point move liver-case-a: refit (plan_resection, evaluate=False) + 60x60 colours",
+             lambda: slicer_preview.set_surface(plan_resection(
+                 case, p_internal=p_internal + offsets[next(frame) % 1000], p_external=p_external, power=0.99,
+                 evaluate=False).surface)),
             ("preview.DragPreview build liver-case-a (distance fields, once per tumour)",
              lambda: preview_module._fields.clear() or DragPreview(plan, case)),
             ("plan.plan_resection liver-case-a (1 mm)",

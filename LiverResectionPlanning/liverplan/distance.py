@@ -3,10 +3,10 @@
 Signed distances are VTK's (vtkImplicitPolyDataDistance: a cell locator's exact closest
 point on the triangles, signed by the angle-weighted pseudonormal, Baerentzen and Aanaes
 2005), negative inside. :class:`ClosedSurface` adds the cheap bounds that let callers
-evaluate only the points that matter (docs/algorithms.md, "Safety margins"): the distance
-``d_v`` to the nearest of the surface's vertices and of samples added on its large
-triangles (a KD-tree, :func:`surface_samples`) and ``h``, the largest distance from a
-point of the surface to its nearest sample, give ``d_v - h <= d <= d_v``.
+evaluate only the points that matter (docs/algorithms.md, "Safety margins"): the nearest
+vertex distance ``d_v`` (a KD-tree) and ``h``, the largest distance from a point of a
+triangle to its nearest corner, give ``d_v - h <= d <= d_v``; :func:`lower_bounds` gives
+them for many points at once, querying few of them.
 """
 
 from __future__ import annotations
@@ -104,61 +104,13 @@ def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
     return float(np.max(_corner_bounds(points, triangles))) * (1 + 1e-9)
 
 
-#: Every point of a closed surface is within this of one of the samples its vertex bounds
-#: use (mm), unless that would take more than ``_MAX_SUBDIVISION`` squared samples per
-#: triangle (:func:`surface_samples`).
-SAMPLE_SPACING_MM = 0.5
-_MAX_SUBDIVISION = 12
-
-
-def surface_samples(points: np.ndarray, triangles: np.ndarray, *, within_mm: float) -> tuple[np.ndarray, float]:
-    """Points on a triangle mesh such that every point of it is near one of them.
-
-    Each triangle whose corner bound ``h`` exceeds ``within_mm`` is split into ``k^2``
-    similar triangles (``k = ceil(h / within_mm)``, the regular subdivision), whose
-    corners are added: each small triangle has the corner bound ``h / k``. The vertex
-    bounds ``d_v - h <= d <= d_v`` of :class:`ClosedSurface` then hold with these samples
-    for the vertices and the returned bound for ``h`` (4.9 mm on the liver of
-    liver-case-a with its own vertices; its distances were typically within 0.2 mm of
-    ``d_v``, so the coarse bound sent far too many points to exact evaluation).
-
-    Returns
-    -------
-    samples : (s, 3) float ndarray
-        The mesh's points, then the added ones (LPS mm).
-    bound_mm : float
-        Largest distance from a point of the mesh to its nearest sample.
-    """
-    corner = _corner_bounds(points, triangles)
-    levels = np.clip(np.ceil(corner / within_mm), 1, _MAX_SUBDIVISION).astype(np.int64)
-    found = [points]
-    for level in np.unique(levels[levels > 1]):
-        mine = triangles[levels == level]
-        # Barycentric (i, j) / level of the sub-grid, corners excluded (they are vertices).
-        i, j = np.meshgrid(np.arange(level + 1), np.arange(level + 1), indexing="ij")
-        corners = ((i == 0) | (i == level)) & ((j == 0) | (j == level))
-        keep = (i + j <= level) & ~corners
-        u, v = i[keep] / level, j[keep] / level
-        a, b, c = (points[mine[:, k]] for k in range(3))
-        grid = a[:, None] + u[None, :, None] * (b - a)[:, None] + v[None, :, None] * (c - a)[:, None]
-        found.append(grid.reshape(-1, 3))
-    return np.vstack(found), float(np.max(corner / levels)) * (1 + 1e-9)
-
-
 class ClosedSurface:
-    """A closed mesh with the structures the bounds need.
-
-    ``tree`` is a KD-tree of the vertices, ``corner_bound`` (``h``) the largest distance
-    from a point of the surface to its nearest vertex; :meth:`bounds` with ``fine`` uses
-    the vertices and the samples :func:`surface_samples` adds on large triangles instead
-    (``h`` at most ``SAMPLE_SPACING_MM``), built on first use.
-    """
+    """A closed mesh with the structures the bounds need."""
 
     def __init__(self, polydata, what: str) -> None:
         self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
         self.tree = cKDTree(self.points)
         self.corner_bound = _corner_bound(self.points, self.triangles)
-        self._fine = None  # (KD-tree of surface_samples, their bound), built on first use
         self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
         self.distance = _implicit_distance(self.polydata)
         corners = self.points[self.triangles]
@@ -172,34 +124,22 @@ class ClosedSurface:
         outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
         return np.sqrt(np.einsum("ij,ij->i", outside, outside))
 
-    def bounds(self, points: np.ndarray, *, beyond: float = np.inf, fine: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(self, points: np.ndarray, *, beyond: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of the unsigned distance of points to the surface.
 
         With ``beyond``, points provably farther than it get both bounds equal to it (the
-        KD-tree search then stops early: far queries are the slow ones). With ``fine``,
-        the bounds come from the surface's samples (:func:`surface_samples`): within
-        ``SAMPLE_SPACING_MM`` of each other rather than the largest triangle's size, but
-        slow for far points (many samples are nearly as close): use it with a small
-        ``beyond``.
+        KD-tree search then stops early: far queries are the slow ones).
         """
-        tree, bound = self.fine_samples() if fine else (self.tree, self.corner_bound)
         # Threads pay off only for large queries.
         workers = -1 if len(points) > 20000 else 1
         if np.isfinite(beyond):
-            upper, _ = tree.query(points, workers=workers, distance_upper_bound=beyond + bound)
+            upper, _ = self.tree.query(points, workers=workers, distance_upper_bound=beyond + self.corner_bound)
             far = ~np.isfinite(upper)
-            lower = upper - bound
+            lower = upper - self.corner_bound
             lower[far] = upper[far] = beyond
             return lower, upper
-        upper, _ = tree.query(points, workers=workers)
-        return upper - bound, upper
-
-    def fine_samples(self) -> tuple[cKDTree, float]:
-        """KD-tree of the vertices and :func:`surface_samples`, and their bound ``h`` (mm)."""
-        if self._fine is None:
-            samples, bound = surface_samples(self.points, self.triangles, within_mm=SAMPLE_SPACING_MM)
-            self._fine = (cKDTree(samples), bound)
-        return self._fine
+        upper, _ = self.tree.query(points, workers=workers)
+        return upper - self.corner_bound, upper
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
         return np.all((points >= self.low) & (points <= self.high), axis=1)
@@ -315,10 +255,10 @@ SAMPLE_LEVELS = (4.0, 2.0)
 CELL_LEVELS_MM = (16.0, 8.0, 4.0)
 
 
-def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool = False, upper: bool = False):
+def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, upper: bool = False):
     """Lower bounds of the unsigned distances of points to a surface, as tight as the
-    vertex bounds (:meth:`ClosedSurface.bounds`, with its samples when ``fine``) wherever
-    they could be at most ``needed`` (mm, one value or one per point).
+    vertex bounds (:meth:`ClosedSurface.bounds`) wherever they could be at most
+    ``needed`` (mm, one value or one per point).
 
     Most points of a resection surface are far from the liver's boundary, a vessel or a
     tumour, and a KD-tree query per point was most of a re-evaluation's cost. So one
@@ -359,12 +299,12 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, fine: bool
         wanted = needed[active]
         short = min(float(wanted.max()), 3.0 * float(np.median(wanted)))
         reach = short * (1 + 1e-9) + 1e-9
-        own, high = solid.bounds(points[active], beyond=reach, fine=fine)
+        own, high = solid.bounds(points[active], beyond=reach)
         high[(own == reach) & (high == reach)] = np.inf  # nothing within reach: no upper bound
         again = np.flatnonzero((wanted > short) & (own >= short))
         if len(again):
             reach = float(wanted[again].max()) * (1 + 1e-9) + 1e-9
-            own[again], high[again] = solid.bounds(points[active[again]], beyond=reach)  # the fine tree is slow far out
+            own[again], high[again] = solid.bounds(points[active[again]], beyond=reach)
             high[again[(own[again] == reach) & (high[again] == reach)]] = np.inf
         lower[active] = np.maximum(own, lower[active])
         highest[active] = high
@@ -378,8 +318,9 @@ def _signed_near_per_vertex(solid: ClosedSurface, points: np.ndarray, triangles:
     A vertex needs its exact distance only when its lower bound (:func:`lower_bounds`) is
     within its band. The vertex bound ``d_v - h`` takes the mesh's largest triangle for
     ``h`` (4.9 mm on the liver of liver-case-a where the distances are typically within
-    0.2 mm of ``d_v``), so it is refined before anything else is evaluated: one vertex per cell of a coarse grid
-    (``SAMPLE_LEVELS`` times the median band, coarse to fine) among the candidates gets its
+    0.2 mm of ``d_v``), so it is refined before anything else is evaluated: one vertex per
+    cell of a coarse grid (``SAMPLE_LEVELS`` times the median band, coarse to fine) among
+    the candidates gets its
     exact distance, and ``|d(p)| >= |d(s)| - |p - s|`` (distances are 1-Lipschitz) from the
     nearest samples ``s`` bounds the others. Only the candidates left within their band are
     then evaluated: about a third of those the vertex bound alone leaves on liver-case-a.

@@ -83,33 +83,6 @@ def test_tumour_voxels_are_reused_until_the_tumour_changes(demo):
         )
 
 
-def test_surface_samples_are_within_their_bound_of_every_surface_point(demo):
-    from liverplan.distance import SAMPLE_SPACING_MM, surface_samples
-
-    case, _ = demo
-    solid = ClosedSurface(case.liver, "the liver")
-    samples, bound = surface_samples(solid.points, solid.triangles, within_mm=SAMPLE_SPACING_MM)
-    assert bound <= SAMPLE_SPACING_MM * (1 + 1e-6) < solid.corner_bound
-    rng = np.random.default_rng(3)
-    chosen = solid.triangles[rng.integers(0, len(solid.triangles), 50000)]
-    r, s = rng.random((2, len(chosen)))
-    flip = r + s > 1
-    r[flip], s[flip] = 1 - r[flip], 1 - s[flip]
-    a, b, c = (solid.points[chosen[:, k]] for k in range(3))
-    on_surface = a + r[:, None] * (b - a) + s[:, None] * (c - a)
-    from scipy.spatial import cKDTree
-
-    gap = cKDTree(samples).query(on_surface)[0]
-    assert gap.max() <= bound
-    # The fine bounds bracket the exact distance, and are tighter than the vertex bounds.
-    points = rng.uniform(solid.low - 10.0, solid.high + 10.0, (3000, 3))
-    exact = np.abs(exact_signed(solid.distance, points))
-    for fine in (False, True):
-        lower, upper = solid.bounds(points, fine=fine)
-        assert np.all(lower <= exact + 1e-9) and np.all(exact <= upper + 1e-9)
-    assert np.mean(upper - lower) < 0.5 * solid.corner_bound
-
-
 def test_lower_bounds_are_bounds_and_tight_where_needed(demo):
     from liverplan.distance import lower_bounds
 
