@@ -239,6 +239,10 @@ class DragPreview:
         self.mesh = self.surface.mesh(self.resolution)
         self._points, self._normals = grid_mesh_views(self.mesh, *self.resolution)
         self._tangents = None  # (du, dv) of the current polynomial surface, for rank-one moves
+        # Per vertex: a lower bound of its distance when its field value was last taken, and
+        # how far it may have moved since (rank-one moves; _colour).
+        self._field_lower = np.full(self.mesh.GetNumberOfPoints(), -np.inf)
+        self._moved_mm = np.zeros(self.mesh.GetNumberOfPoints())
         count = self.mesh.GetNumberOfPoints()
         distance_array, self._distance = _new_array(count, DISTANCE_ARRAY, vtk.vtkDoubleArray)
         risk_array, self._risk = _new_array(count, RISK_ARRAY, vtk.vtkUnsignedCharArray)
@@ -264,13 +268,16 @@ class DragPreview:
         points moved); its mesh replaces the displayed one in place, by rank-one updates
         when only a few control points of the same polynomial surface moved."""
         moved = self._moved_points(surface)
+        shift = None  # how far each vertex may have moved (None: anywhere)
         if moved is None:
             surface.mesh(self.resolution, into=self.mesh)
             self._tangents = None
         elif len(moved):
-            self._rank_one(surface, moved)
+            shift = self._rank_one(surface, moved)
+        else:
+            shift = np.zeros(len(self._distance))
         self.surface = surface
-        self._last = self._colour(surface)
+        self._last = self._colour(surface, shift)
         return self._last
 
     def _moved_points(self, surface):
@@ -295,22 +302,38 @@ class DragPreview:
             _, du, dv = self.surface._components(bu, bv, du_basis, dv_basis, grid=True)
             self._tangents = (du, dv)
         du, dv = self._tangents
+        shift = np.zeros(self.resolution)
         for i, j in moved:
             delta = surface.control_points[i, j] - self.surface.control_points[i, j]
             weight = np.outer(bu[:, i], bv[:, j])
             self._points += weight[..., None] * delta
+            shift += np.abs(weight) * float(np.linalg.norm(delta))
             du += np.outer(du_basis[:, i], bv[:, j])[None] * delta[:, None, None]
             dv += np.outer(bu[:, i], dv_basis[:, j])[None] * delta[:, None, None]
         grid_normals(self._points, du, dv, out=self._normals)
         self.mesh.GetPoints().Modified()
         self.mesh.GetPointData().GetNormals().Modified()
         self.mesh.Modified()
+        return shift.reshape(-1)
 
-    def _colour(self, surface) -> PreviewResult:
+    def _colour(self, surface, shift=None) -> PreviewResult:
         points = self._points.reshape(-1, 3)
-        distance = np.full(len(points), np.inf)
+        # A vertex whose last field value, less the tolerance and how far it may have moved
+        # since, is still beyond the range stays there (distances are 1-Lipschitz): it
+        # keeps that value (at least the range) and skips the field's gathers.
+        if shift is None:
+            self._moved_mm = np.zeros(len(points))
+            todo = np.arange(len(points))
+        else:
+            self._moved_mm += shift
+            todo = np.flatnonzero(self._field_lower - self._moved_mm < self.range_mm)
+        distance = self._distance.copy()
+        found = np.full(len(todo), np.inf)
         for field in self._fields:
-            distance = np.minimum(distance, field(points)[0])
+            found = np.minimum(found, field(points[todo])[0])
+        distance[todo] = found
+        self._field_lower[todo] = found - self.tolerance_mm
+        self._moved_mm[todo] = 0.0
         # Exact where the sign is in doubt, and where the class "below the margin" is.
         bound = self.tolerance_mm
         doubtful = (distance <= bound) | (np.abs(distance - self.threshold_mm) <= bound)

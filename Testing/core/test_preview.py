@@ -171,3 +171,31 @@ def test_previews_of_one_case_share_their_distance_fields(demo):
     assert first._fields[0] is second._fields[0]
     # Another margin setting needs another reach: another field.
     assert DragPreview(plan, case, range_mm=30.0)._fields[0] is not first._fields[0]
+
+
+def test_vertices_kept_beyond_the_range_through_many_moves_stay_right(demo):
+    """Vertices that a move cannot bring within the range keep their last value: after
+    a long drag, every frame still meets the accuracy guarantees, and the vertices
+    within the range have the values of a preview built on the final surface."""
+    case, plan = demo
+    preview = DragPreview(plan, case, resolution=(80, 80))
+    point = plan.surface.control_points[1, 1]
+    normal = plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
+    kept = []
+    for step in range(30):
+        result = preview.move_control_point(1, 1, point + 25.0 * np.sin(0.3 * step) * normal)
+        kept.append(int(np.count_nonzero(preview._moved_mm > 0)))
+        if step % 10 == 9:
+            check_frame(preview, result, case.tumours)
+    assert max(kept) > 0  # some vertices were kept rather than looked up
+    fresh = DragPreview(replace_surface(plan, preview.surface), case, resolution=(80, 80)).result
+    within = fresh.distance_mm < preview.range_mm
+    assert within.any() and (~within).any()
+    np.testing.assert_allclose(result.distance_mm[within], fresh.distance_mm[within], atol=1e-9)
+    np.testing.assert_array_equal(result.risk, fresh.risk)
+
+
+def replace_surface(plan, surface):
+    import dataclasses
+
+    return dataclasses.replace(plan, surface=surface)
