@@ -1,8 +1,8 @@
 """End-to-end planning: plan_resection, re-evaluation after an edit, the drag preview, the cold command.
 
 Re-evaluation is timed with the case's structures reused between edits (what a drag
-does) and, as its baseline in the same run, with those caches emptied before each call
-(as every call was before). The preview of a control-point move is timed against what a
+does) and with those caches emptied before each call (as every call was before);
+benchmarks/bench_reevaluate.py times it against the d007f09 distance and margins. The preview of a control-point move is timed against what a
 frame cost before: the edit, a new mesh and the exact margin map of every vertex.
 
 The liver-case-a plan uses the sphere of Testing/core/test_cli.py (external point 60 mm
@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from vtk.util import numpy_support
 
 from liverplan import contour, distance, geometry, io, margins, phantom, plan_resection, volumetry
 from liverplan import preview as preview_module
@@ -91,22 +92,11 @@ def stages():
             surface = plan.surface.with_control_point(1, 1, moved)
             return margins.margin_map(surface.mesh(resolution), case.tumours)
 
-        def exact_map_everywhere():
-            # The plan's evaluation as before: the margin map exact at every vertex.
-            reach = margins.MAP_EXACT_BEYOND_THRESHOLD_MM
-            margins.MAP_EXACT_BEYOND_THRESHOLD_MM = np.inf
-            try:
-                return edited_a.reevaluate(case)
-            finally:
-                margins.MAP_EXACT_BEYOND_THRESHOLD_MM = reach
-
         result += [
             ("plan.reevaluate liver-case-a after one control-point edit (cached case structures)",
              lambda: edited_a.reevaluate(case)),
             ("plan.reevaluate liver-case-a after one control-point edit, baseline (caches emptied)",
              lambda: _cold_caches() or edited_a.reevaluate(case)),
-            ("plan.reevaluate liver-case-a, baseline: margin map exact at every vertex (cached case structures)",
-             exact_map_everywhere),
             ("preview.DragPreview.move_control_point liver-case-a (200x200 mesh + margin colours)", drag),
             ("preview baseline: edit + new 200x200 mesh + exact margin_map, liver-case-a", old_frame),
             ("preview.DragPreview.move_control_point liver-case-a (60x60, the scene's preview)",
@@ -151,12 +141,15 @@ def summary() -> list[str]:
         counts[per_vertex] = int(np.count_nonzero(values == exact))
     preview = DragPreview(plan, case)
     frame = preview.move_control_point(1, 1, plan.surface.control_points[1, 1])
-    reach = plan.parameters.margin_threshold_mm + margins.MAP_EXACT_BEYOND_THRESHOLD_MM
     tumour = distance.closed_surface(case.tumours[0], "tumour 1")
-    exact_in_map = int(np.count_nonzero(tumour.bounds(points, beyond=reach)[0] < reach))
+    mapped = numpy_support.vtk_to_numpy(mesh.GetPointData().GetArray(margins.DISTANCE_ARRAY))
+    exact_map = distance.exact_signed(tumour.distance, points)
+    exact_in_map = int(np.count_nonzero(mapped == exact_map))
+    within = exact_map < plan.parameters.margin_threshold_mm + margins.MAP_EXACT_BEYOND_THRESHOLD_MM
+    worst = float(np.abs(mapped - exact_map)[within].max())
     return [
         f"margin map of the plan, liver-case-a: exact distances at {exact_in_map} of {len(points)} vertices "
-        f"(those not provably beyond {reach:g} mm)",
+        f"(the others in their exact risk class, within {worst:.2f} mm up to the reach)",
         f"clip to the liver, liver-case-a surface mesh with skirt ({len(points)} vertices, longest edge "
         f"{longest:.1f} mm): exact distances at {counts[False]} vertices with one band, {counts[True]} with "
         "per-vertex bands",
