@@ -138,16 +138,24 @@ def interleaved(today, baseline, repeat: int) -> tuple[list[float], list[float],
     one warm-up each (the machine's load then weighs on both alike), and their stage timings."""
     today(), baseline()  # warm-up: builds the case's structures once
     times, before, stages_today, stages_before = [], [], [], []
+    cpu.clear()
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = today()
         times.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(("today", 1000.0 * (time.process_time() - start_cpu)))
         stages_today.append(result.timings)
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = baseline()
         before.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(("baseline", 1000.0 * (time.process_time() - start_cpu)))
         stages_before.append(result["timings"])
     return times, before, stages_today, stages_before
+
+
+#: (which, CPU ms) of the last interleaved() calls: the process's CPU time, threads included,
+#: is less sensitive than wall time to other programs on a shared machine.
+cpu: list[tuple[str, float]] = []
 
 
 def _exponent(counts, times) -> float:
@@ -169,6 +177,9 @@ def summary(repeat: int = 7) -> list[str]:
         f"(min {min(times):.0f}) against {median_before:.0f} ms (min {min(before):.0f}): "
         f"{median_before / median:.1f}x",
     ]
+    cpu_today = statistics.median(ms for which, ms in cpu if which == "today")
+    cpu_before = statistics.median(ms for which, ms in cpu if which == "baseline")
+    lines.append(f"CPU time, median: {cpu_today:.0f} ms against {cpu_before:.0f} ms: {cpu_before / cpu_today:.1f}x")
     parts = []
     for name in stages_before[0]:
         now = statistics.median(1000.0 * t.get(name, 0.0) for t in stages_today)

@@ -251,9 +251,7 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
     cutoff = max(threshold_mm, float(solid.bounds(points[nearest : nearest + 1])[1][0]))
     near = np.flatnonzero(box_distance <= cutoff)
     near_points = points[near]
-    # Vertex bounds where they can be within the cutoff; the others are provably beyond it
-    # (no upper bound: they are neither candidates for the minimum nor below the threshold).
-    lower, upper = lower_bounds(solid, near_points, cutoff, upper=True)
+    lower, upper = solid.bounds(near_points)
     lower = np.maximum(lower, box_distance[near])
     boxed = np.flatnonzero(box_distance[near] == 0)
     signed = np.full(len(near), np.nan)
