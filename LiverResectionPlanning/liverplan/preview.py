@@ -47,7 +47,11 @@ of one, the distance is exact. Points outside the box are farther than the range
 The mesh follows a control-point move by a rank-one update of the precomputed basis
 matrices (polynomial surfaces): moving control point (i, j) by ``delta`` adds
 ``B_i(u) B_j(v) delta`` to the points and the same with the derivative bases to the
-tangents; rational (NURBS) surfaces and moves of many points are re-meshed in full.
+tangents; rational (NURBS) surfaces and moves of many points are re-meshed in full. A
+vertex's shift in such a move is at most ``|B_i(u) B_j(v)| |delta|``; a vertex whose last
+field value, less the tolerance and its shifts since, is still beyond the range keeps
+that value (distances are 1-Lipschitz), so a frame looks up only the vertices that can
+be near a tumour.
 """
 
 from __future__ import annotations
