@@ -272,8 +272,16 @@ class ResectionPlanningSceneLogic:
                 resectogram_view.show_plan_resectograms(self.scene, plan_node, plan, self.case_of(plan_node))
         finally:
             self._updating = False
+        self._prepare_preview(plan_node, plan, uncertainty)
         self._observe(nodes)
         return nodes
+
+    def _prepare_preview(self, plan_node, plan: ResectionPlan, uncertainty_mm: float) -> None:
+        """Build the drag preview now, with the plan, not at the first move of a drag."""
+        try:
+            self._previews.prepare(plan_node.GetID(), plan, self.case_of(plan_node), uncertainty_mm=uncertainty_mm)
+        except LiverPlanError as exc:  # a drag shows the surface without colours and says why
+            log.info("no drag preview of %s: %s", plan_node.GetName(), exc)
 
     def warnings_of(self, plan_nodes, plan: ResectionPlan | None = None) -> list[str]:
         """The plan's warnings after those of its case (input repairs, a tumour partly
@@ -305,6 +313,7 @@ class ResectionPlanningSceneLogic:
         model_display = nodes.resection_model.GetDisplayNode()
         if model_display is not None and model_display.GetScalarVisibility():
             model_display.SetScalarRange(-1.0, top)
+        self._prepare_preview(nodes.plan_node, self.plan_of(nodes), float(uncertainty_mm))
 
     def show_parts(self, plan_nodes, *, resected: bool = True, remnant: bool = True, opacity: float = 0.4) -> None:
         """Show or hide the resected part and the remnant (see :func:`display.show_result_parts`)."""
@@ -401,14 +410,19 @@ class ResectionPlanningSceneLogic:
         self._show_preview(plan_id)
         self._debounce(plan_id, lambda: self._run_edit(plan_id, full=self._live(plan_id)))
 
-    def _show_preview(self, plan_id: str) -> None:
-        """The dragged surface and its margin colours, at once (no volumes, no contacts)."""
+    def _show_preview(self, plan_id: str, *, replanned: bool = False) -> None:
+        """The dragged surface and its margin colours, at once (no volumes, no contacts);
+        ``replanned``: the surface fitted to the moved reference points (no evaluation)."""
         if self.scene.GetNodeByID(plan_id) is None:
             return
         nodes = self.nodes_of(plan_id)
         self._updating = True
         try:
-            plan = self._edited_plan(nodes)
+            if replanned:
+                parameters = {**self.plan_of(nodes).parameters.to_dict(), "evaluate": False}
+                plan = self._plan_from_scene(nodes.plan_node, parameters)
+            else:
+                plan = self._edited_plan(nodes)
             threshold = plan.parameters.margin_threshold_mm
             uncertainty = float(nodes.plan_node.GetAttribute(_PREFIX + "MarginUncertaintyMm") or 0.0)
             mesh = self._previews.show(plan_id, plan, self.case_of(nodes), uncertainty_mm=uncertainty)
@@ -422,6 +436,7 @@ class ResectionPlanningSceneLogic:
 
     def _on_reference_edited(self, plan_id: str) -> None:
         if not self._updating and self._live(plan_id):
+            self._show_preview(plan_id, replanned=True)
             self._debounce(plan_id, lambda: self._run_edit(plan_id, replan=True))
 
     def _debounce(self, plan_id: str, callback: Callable) -> None:

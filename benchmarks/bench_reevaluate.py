@@ -1,0 +1,211 @@
+"""Re-evaluation after a drag (issue 14, items 4 and 7): today's code beside its baseline.
+
+The baseline is ``liverplan.kernels.distance`` and ``liverplan.stages.margins`` as of BASELINE_COMMIT
+(before the per-cell bounds), read from git and imported under other names, with
+``plan._evaluate`` of that commit re-stated in :func:`baseline_evaluate`; the mesh and
+volumetry are today's in both (volumetry is another branch's work), so the two differ only
+in the clip to the liver, the margins, the margin map and the vessel contacts. Both run in
+the same process on the same edited plan with warm caches (the closed surfaces of the case,
+its labelmap), as a drag re-evaluates.
+
+Scaling (``summary()``): the same plan re-evaluated on liver-case-a's liver decimated to
+10k triangles and then linearly subdivided to 40k, 160k and 640k (the same surface, more
+triangles), tumours and vessels unchanged; the exponent k of time ~ n^k is the slope of a
+least-squares line through (log n, log median time). Needs LIVERPLAN_DATA and git.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import vtk
+
+from liverplan import distance, layouts, plan_resection, volumetry
+from liverplan import plan as plan_module
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_plan import _case_dir, case_a_reference_points  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BASELINE_COMMIT = "d007f09"
+SCALING_TRIANGLES = (10_000, 40_000, 160_000, 640_000)
+SCALING_REPEAT = 3
+
+
+def _module_from_git(name: str, replacements: dict[str, str]):
+    text = subprocess.run(
+        ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/{name}.py"],
+        cwd=ROOT, check=True, capture_output=True, text=True,
+    ).stdout
+    for old, new in replacements.items():
+        text = text.replace(old, new)
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
+        handle.write(text)
+    spec = importlib.util.spec_from_file_location(f"liverplan._{name}_baseline", handle.name)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    Path(handle.name).unlink()
+    return module
+
+
+_baseline = {}
+
+
+def baseline_margins():
+    """``liverplan.stages.margins`` of BASELINE_COMMIT, on the ``liverplan.kernels.distance`` of that commit."""
+    if not _baseline:
+        _baseline["distance"] = _module_from_git("distance", {})
+        _baseline["margins"] = _module_from_git("margins", {"from .distance import": "from ._distance_baseline import"})
+    return _baseline["margins"]
+
+
+def baseline_evaluate(plan, case) -> dict:
+    """``plan._evaluate`` of BASELINE_COMMIT (mesh, volumetry, clip, margins, map, contacts)."""
+    margins = baseline_margins()
+    parameters = plan.parameters
+    timings = {}
+
+    def run(name, function, *args, **kwargs):
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        timings[name] = time.perf_counter() - start
+        return result
+
+    sphere = plan_module._extension_sphere(plan.p_internal, plan.p_external, parameters)
+    mesh = run("mesh", plan_module._surface_mesh, plan.surface, parameters, sphere, plan.p_internal, plan.contour_points)
+    label = run("labelmap", volumetry.case_labelmap, case, parameters.spacing_mm)
+    volumes = run("volumetry", volumetry.resection_volumes, label, mesh, tumours=case.tumours)
+    inside = run("clip to liver", margins.in_liver_part, mesh, case.liver)
+    found = run("margins", margins.safety_margins, inside, case.tumours, threshold_mm=parameters.margin_threshold_mm)
+    mapped = run(
+        "margin map", margins.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm,
+        exact_within_mm=parameters.margin_threshold_mm + margins.MAP_EXACT_BEYOND_THRESHOLD_MM,
+    )
+    contacts = run("vessel contacts", margins.vessel_contacts, inside, case.vessels)
+    return {"volumetry": volumes, "margins": found, "vessel_contacts": contacts, "surface_mesh": mapped,
+            "timings": timings}  # fmt: skip
+
+
+def edited_plan(case):
+    """The liver-case-a plan of bench_plan.py with control point (1, 1) moved 3 mm along the normal."""
+    p_internal, p_external = case_a_reference_points(case)
+    plan = plan_resection(case, p_internal=p_internal, p_external=p_external, power=0.99)
+    normal = plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
+    return plan.with_control_point(1, 1, plan.surface.control_points[1, 1] + 3.0 * normal)
+
+
+def stages():
+    case_dir = _case_dir()
+    if case_dir is None:
+        return []
+    case = layouts.read_case(case_dir)
+    edited = edited_plan(case)
+    baseline_margins()
+    return [
+        ("plan.reevaluate liver-case-a after one control-point edit (warm caches)", lambda: edited.reevaluate(case)),
+        (f"plan.reevaluate liver-case-a, baseline: distance + margins of {BASELINE_COMMIT} (warm caches)",
+         lambda: baseline_evaluate(edited, case)),
+    ]
+
+
+def scaled_livers(liver: vtk.vtkPolyData) -> list[vtk.vtkPolyData]:
+    """The liver decimated to SCALING_TRIANGLES[0] triangles, then subdivided (x4 each)."""
+    decimate = vtk.vtkQuadricDecimation()
+    decimate.SetInputData(liver)
+    decimate.SetTargetReduction(1.0 - SCALING_TRIANGLES[0] / liver.GetNumberOfPolys())
+    decimate.Update()
+    meshes = [decimate.GetOutput()]
+    while len(meshes) < len(SCALING_TRIANGLES):
+        subdivide = vtk.vtkLinearSubdivisionFilter()
+        subdivide.SetInputData(meshes[-1])
+        subdivide.SetNumberOfSubdivisions(1)
+        subdivide.Update()
+        meshes.append(subdivide.GetOutput())
+    return meshes
+
+
+def interleaved(today, baseline, repeat: int) -> tuple[list[float], list[float], list[dict], list[dict]]:
+    """Wall times (ms) of ``today()`` and ``baseline()`` called in turn ``repeat`` times after
+    one warm-up each (the machine's load then weighs on both alike), and their stage timings."""
+    today(), baseline()  # warm-up: builds the case's structures once
+    times, before, stages_today, stages_before = [], [], [], []
+    cpu.clear()
+    for _ in range(repeat):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        result = today()
+        times.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(("today", 1000.0 * (time.process_time() - start_cpu)))
+        stages_today.append(result.timings)
+        start, start_cpu = time.perf_counter(), time.process_time()
+        result = baseline()
+        before.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(("baseline", 1000.0 * (time.process_time() - start_cpu)))
+        stages_before.append(result["timings"])
+    return times, before, stages_today, stages_before
+
+
+#: (which, CPU ms) of the last interleaved() calls: the process's CPU time, threads included,
+#: is less sensitive than wall time to other programs on a shared machine.
+cpu: list[tuple[str, float]] = []
+
+
+def _exponent(counts, times) -> float:
+    return float(np.polyfit(np.log(counts), np.log(times), 1)[0])
+
+
+def summary(repeat: int = 7) -> list[str]:
+    case_dir = _case_dir()
+    if case_dir is None:
+        return []
+    case = layouts.read_case(case_dir)
+    edited = edited_plan(case)
+    times, before, stages_today, stages_before = interleaved(
+        lambda: edited.reevaluate(case), lambda: baseline_evaluate(edited, case), repeat
+    )
+    median, median_before = statistics.median(times), statistics.median(before)
+    lines = [
+        f"plan.reevaluate liver-case-a, interleaved with the baseline (median of {repeat}): {median:.0f} ms "
+        f"(min {min(times):.0f}) against {median_before:.0f} ms (min {min(before):.0f}): "
+        f"{median_before / median:.1f}x",
+    ]
+    cpu_today = statistics.median(ms for which, ms in cpu if which == "today")
+    cpu_before = statistics.median(ms for which, ms in cpu if which == "baseline")
+    lines.append(f"CPU time, median: {cpu_today:.0f} ms against {cpu_before:.0f} ms: {cpu_before / cpu_today:.1f}x")
+    parts = []
+    for name in stages_before[0]:
+        now = statistics.median(1000.0 * t.get(name, 0.0) for t in stages_today)
+        then = statistics.median(1000.0 * t[name] for t in stages_before)
+        parts.append(f"{name} {now:.0f} / {then:.0f}")
+    lines.append("per stage, median ms today / baseline: " + "; ".join(parts))
+    counts, today, baseline = [], [], []
+    for liver in scaled_livers(case.liver):
+        scaled = replace(case, liver=liver)
+        counts.append(liver.GetNumberOfPolys())
+        now, then, _, _ = interleaved(
+            lambda scaled=scaled: edited.reevaluate(scaled), lambda scaled=scaled: baseline_evaluate(edited, scaled),
+            SCALING_REPEAT,
+        )
+        today.append(statistics.median(now))
+        baseline.append(statistics.median(then))
+        distance._closed_surfaces.clear()  # one large liver at a time in memory
+        volumetry._labelmaps.clear()
+    lines.append(f"re-evaluation vs liver triangles (median of {SCALING_REPEAT}, ms): " + "; ".join(
+        f"{n:,}: {t:.0f} (baseline {b:.0f})" for n, t, b in zip(counts, today, baseline)
+    ))
+    lines.append(f"exponent k of time ~ n^k over {counts[0]:,}-{counts[-1]:,} triangles: "
+                 f"{_exponent(counts, today):.2f} (baseline {_exponent(counts, baseline):.2f})")
+    return lines
+
+
+if __name__ == "__main__":
+    for line in summary():
+        print(line)
