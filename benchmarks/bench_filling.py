@@ -1,24 +1,30 @@
-"""Filling on real contours: fill_contour and contour -> surface mesh, against the previous path.
+"""Filling on real contours: fill_contour and contour -> surface mesh, against previous paths.
 
 24 spherical cuts of liver-case-a (centres, radii and directions drawn around the paper's
 initial sphere with a fixed seed, each cut EFA-smoothed to 100 points), each filled in the
 sphere's chart and in the plane chart: 48 fills, nearly all of them folding as a Coons
-patch (non-convex charts) and untangled. The baseline is ``liverplan/grids.py`` as of
-``BASELINE_COMMIT`` (Winslow sweeps to the limit, three-operand einsum refinement,
-per-vertex Nelder-Mead repair), read from git and imported under another name, so both
-paths run in the same process on the same contours. Needs LIVERPLAN_DATA and git.
+patch (non-convex charts) and untangled. The baselines are the whole ``liverplan``
+package as of ``BASELINE_COMMIT`` (before the direct coarse Winslow solve: multilevel
+Gauss-Seidel sweeps, convergence stops, vectorised repair) and of ``ORIGINAL_COMMIT``
+(sweeps to the limit, three-operand einsum refinement, per-vertex Nelder-Mead repair),
+read from git into a temporary folder and imported under another name, so every path
+runs in the same process on the same contours. Needs LIVERPLAN_DATA and git.
 
 ``stages()`` times all 48 fills per call; ``summary()`` (printed by run.py) gives the
-median and worst single fill of both paths, timed one contour at a time.
+median and worst single fill of every path, timed one contour at a time, and how far the
+current grids lie from the baseline's.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
+import io as bytes_io
 import os
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -28,11 +34,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "LiverResectionPlanning"))
 
-from liverplan import contour, efa, filling, grids, io  # noqa: E402
+from liverplan import contour, efa, filling, io  # noqa: E402
 from liverplan.errors import LiverPlanError  # noqa: E402
-from liverplan.surface import fit_bezier  # noqa: E402
 
-BASELINE_COMMIT = "831ea8f"
+BASELINE_COMMIT = "d007f09"
+ORIGINAL_COMMIT = "831ea8f"
 CONTOURS = 24
 SEED = 1
 GRID = (50, 50)
@@ -45,21 +51,43 @@ def _case_dir() -> Path | None:
     return case_dir if (case_dir / "liver.vtk").is_file() else None
 
 
-def baseline_grids():
-    """``liverplan.grids`` as of BASELINE_COMMIT, imported as ``liverplan._grids_baseline``."""
-    text = subprocess.run(
-        ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/grids.py"],
+class FillPath:
+    """One filling path: a ``filling`` and a ``surface`` module of some version of liverplan."""
+
+    def __init__(self, label: str, package):
+        self.label = label
+        self.filling = importlib.import_module(f"{package.__name__}.filling")
+        self.surface = importlib.import_module(f"{package.__name__}.surface")
+
+    def fill(self, points, conform):
+        sphere = None if conform is None else self.filling.Sphere(conform.center, conform.radius)
+        return self.filling.fill_contour(points, shape=GRID, conform=sphere)
+
+    def mesh(self, points, conform):
+        return self.surface.fit_bezier(self.fill(points, conform)).mesh(RESOLUTION)
+
+
+def package_at(commit: str):
+    """The ``liverplan`` package as of ``commit``, imported as ``liverplan_<commit>``."""
+    name = f"liverplan_{commit}"
+    if name in sys.modules:
+        return sys.modules[name]
+    archive = subprocess.run(
+        ["git", "archive", commit, "LiverResectionPlanning/liverplan"],
         cwd=ROOT,
         check=True,
         capture_output=True,
-        text=True,
     ).stdout
-    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
-        handle.write(text)
-    spec = importlib.util.spec_from_file_location("liverplan._grids_baseline", handle.name)
+    folder = Path(tempfile.mkdtemp(prefix=f"liverplan-{commit}-"))
+    with tarfile.open(fileobj=bytes_io.BytesIO(archive)) as handle:
+        handle.extractall(folder, filter="data")
+    package_dir = folder / "LiverResectionPlanning" / "liverplan"
+    spec = importlib.util.spec_from_file_location(
+        name, package_dir / "__init__.py", submodule_search_locations=[str(package_dir)]
+    )
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     spec.loader.exec_module(module)
-    os.unlink(handle.name)
     return module
 
 
@@ -85,29 +113,6 @@ def real_contours(case) -> list[tuple[np.ndarray, filling.Sphere | None]]:
     return found
 
 
-def _with_grids(module, function):
-    """Run function() with liverplan.filling using the given grids module."""
-    saved = filling.grids
-    filling.grids = module
-    try:
-        return function()
-    finally:
-        filling.grids = saved
-
-
-def _fill_all(items, module):
-    return _with_grids(module, lambda: [filling.fill_contour(p, shape=GRID, conform=c) for p, c in items])
-
-
-def _mesh_all(items, module):
-    return _with_grids(
-        module,
-        lambda: [
-            fit_bezier(filling.fill_contour(p, shape=GRID, conform=c)).mesh(RESOLUTION) for p, c in items
-        ],
-    )
-
-
 _STATE = {}
 
 
@@ -117,79 +122,90 @@ def _setup():
         if case_dir is None:
             return None
         _STATE["items"] = real_contours(io.read_case(case_dir))
-        _STATE["baseline"] = baseline_grids()
-    return _STATE["items"], _STATE["baseline"]
+        _STATE["paths"] = [
+            FillPath("current", sys.modules["liverplan"]),
+            FillPath(f"baseline {BASELINE_COMMIT}", package_at(BASELINE_COMMIT)),
+            FillPath(f"original {ORIGINAL_COMMIT}", package_at(ORIGINAL_COMMIT)),
+        ]
+    return _STATE["items"], _STATE["paths"]
 
 
 def stages():
     state = _setup()
     if state is None:
         return []
-    items, baseline = state
-    return [
-        (
-            f"filling: fill_contour 50x50, all {len(items)} real contours, current",
-            lambda: _fill_all(items, grids),
-        ),
-        (
-            f"filling: fill_contour 50x50, all {len(items)} real contours, baseline",
-            lambda: _fill_all(items, baseline),
-        ),
-        (
-            f"filling: contour -> 200x200 mesh, all {len(items)} real contours, current",
-            lambda: _mesh_all(items, grids),
-        ),
-        (
-            f"filling: contour -> 200x200 mesh, all {len(items)} real contours, baseline",
-            lambda: _mesh_all(items, baseline),
-        ),
-    ]
+    items, paths = state
+    result = []
+    for what, method in (("fill_contour 50x50", "fill"), ("contour -> 200x200 mesh", "mesh")):
+        for path in paths:
+            function = getattr(path, method)
+            result.append(
+                (
+                    f"filling: {what}, all {len(items)} real contours, {path.label}",
+                    lambda function=function: [function(p, c) for p, c in items],
+                )
+            )
+    return result
 
 
-def _per_contour(items, module, function, repeat: int) -> list[float]:
+def _per_contour(items, function, repeat: int) -> list[float]:
     """Median over ``repeat`` runs of each contour's time (ms), one contour at a time."""
     times = []
     for points, conform in items:
         runs = []
         for _ in range(repeat):
             start = time.perf_counter()
-            _with_grids(module, lambda p=points, c=conform: function(p, c))
+            function(points, conform)
             runs.append((time.perf_counter() - start) * 1000.0)
         times.append(statistics.median(runs))
     return times
 
 
+def grid_differences(items, current: FillPath, baseline: FillPath) -> np.ndarray:
+    """Largest distance (mm) between the current and the baseline grid point of each contour."""
+    return np.array(
+        [
+            float(np.linalg.norm(current.fill(p, c).points - baseline.fill(p, c).points, axis=-1).max())
+            for p, c in items
+        ]
+    )
+
+
 def summary(repeat: int = 3) -> list[str]:
-    """Median and worst per-contour times of both paths, and their folded cells."""
+    """Median and worst per-contour times of every path, their folded cells, grid differences."""
     state = _setup()
     if state is None:
         return ["filling: liver-case-a not found (set LIVERPLAN_DATA)"]
-    items, baseline = state
-
-    def fill(p, c):
-        return filling.fill_contour(p, shape=GRID, conform=c)
-
-    def mesh(p, c):
-        return fit_bezier(filling.fill_contour(p, shape=GRID, conform=c)).mesh(RESOLUTION)
-
+    items, paths = state
     lines = []
-    folds = {}
-    for label, module in (("current", grids), ("baseline", baseline)):
-        results = _with_grids(module, lambda: [fill(p, c) for p, c in items])
-        folds[label] = (sum(g.folded_cells > 0 for g in results), sum(g.untangled for g in results))
-    for what, function in (("fill_contour 50x50", fill), ("contour -> 200x200 mesh", mesh)):
-        current = _per_contour(items, grids, function, repeat)
-        old = _per_contour(items, baseline, function, repeat)
-        ratio = np.median(np.array(old) / np.array(current))
+    for what, method in (("fill_contour 50x50", "fill"), ("contour -> 200x200 mesh", "mesh")):
+        # Interleaved per contour would favour nobody either; paths run one after another
+        # on the same contours, current first.
+        times = {path.label: _per_contour(items, getattr(path, method), repeat) for path in paths}
+        current = np.array(times[paths[0].label])
+        for path in paths:
+            mine = np.array(times[path.label])
+            ratio = (
+                ""
+                if path is paths[0]
+                else f"; median per-contour ratio to current {np.median(mine / current):.1f}x"
+            )
+            lines.append(
+                f"filling: {what}, {len(items)} real contours, {path.label}: median "
+                f"{statistics.median(mine):.2f} ms, worst {mine.max():.1f} ms{ratio}"
+            )
+    for path in paths:
+        grids = [path.fill(p, c) for p, c in items]
         lines.append(
-            f"filling: {what}, {len(items)} real contours: median {statistics.median(current):.1f} ms, "
-            f"worst {max(current):.1f} ms; baseline median {statistics.median(old):.1f} ms, worst {max(old):.1f} ms; "
-            f"median per-contour speed-up {ratio:.1f}x"
+            f"filling: {path.label}: {sum(g.untangled for g in grids)} of {len(items)} grids untangled, "
+            f"{sum(g.folded_cells > 0 for g in grids)} left with folded cells"
         )
-    for label, (folded, untangled) in folds.items():
-        lines.append(
-            f"filling: {label}: {untangled} of {len(items)} grids untangled, {folded} left with folded cells"
-        )
+    difference = grid_differences(items, paths[0], paths[1])
+    lines.append(
+        f"filling: current vs {paths[1].label} grids, largest point distance per contour: median "
+        f"{np.median(difference):.2f} mm, 90th percentile {np.percentile(difference, 90):.2f} mm, "
+        f"worst {difference.max():.2f} mm"
+    )
     return lines
 
 

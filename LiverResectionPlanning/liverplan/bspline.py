@@ -14,6 +14,9 @@ References: L. Piegl and W. Tiller, *The NURBS Book*, 2nd ed., Springer 1997 (ci
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+from functools import lru_cache
+
 import numpy as np
 from scipy.interpolate import BSpline
 from scipy.special import comb
@@ -33,7 +36,30 @@ __all__ = [
     "int_pair",
     "evaluation_params",
     "grid_and_params",
+    "single_threaded_blas",
+    "interpolate_grid",
 ]
+
+_BLAS_CONTROLLER = []
+
+
+@contextmanager
+def single_threaded_blas():
+    """Run the enclosed BLAS/LAPACK calls on one thread (threadpoolctl), then restore the count.
+
+    For the small matrices of fitting, meshing and grid solves (tens to a few hundred
+    rows), a multithreaded OpenBLAS spends more time starting and synchronising threads
+    than computing, worst when the cores are busy (measured 6x slower for a 121 x 121
+    solve on a loaded 2-core machine, docs/performance.md). The limit is process-wide
+    while the block runs, and the user's environment (OPENBLAS_NUM_THREADS...) is left
+    alone. The library scan runs once; entering the block costs a few microseconds.
+    """
+    if not _BLAS_CONTROLLER:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER.append(ThreadpoolController())
+    with _BLAS_CONTROLLER[0].limit(limits=1, user_api="blas"):
+        yield
 
 
 def chord_length_params(points, *, closed: bool = False) -> np.ndarray:
@@ -326,3 +352,29 @@ def grid_and_params(grid, params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not np.all(np.isfinite(t)) or t.min() < 0.0 or t.max() > 1.0:
             raise InputError(f"params: {label} values must be finite numbers in [0, 1]")
     return points, u, v
+
+
+def interpolate_grid(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Tensor-product cubic-spline interpolation of a grid at uniform parameters onto ``shape``.
+
+    ``grid`` (n1, n2, k) holds samples at ``u_i = i / (n1 - 1)``, ``v_j = j / (n2 - 1)``;
+    the result (shape[0], shape[1], k) is the interpolating (not-a-knot) spline surface
+    through them, sampled at the uniform parameters of ``shape``: two matrix products
+    with matrices cached per pair of sizes.
+    """
+    first, second = (_interpolation_matrix(c, f) for c, f in zip(grid.shape[:2], shape))
+    n1, n2, k = grid.shape
+    with single_threaded_blas():
+        along_first = (first @ grid.reshape(n1, n2 * k)).reshape(shape[0], n2, k)
+        return np.matmul(second, along_first)
+
+
+@lru_cache(maxsize=32)
+def _interpolation_matrix(coarse: int, fine: int) -> np.ndarray:
+    """(fine, coarse) matrix taking ``coarse`` uniform samples to their interpolating spline at ``fine`` ones."""
+    from scipy.interpolate import make_interp_spline
+
+    knots = np.linspace(0.0, 1.0, coarse)
+    matrix = make_interp_spline(knots, np.eye(coarse), k=min(3, coarse - 1))(np.linspace(0.0, 1.0, fine))
+    matrix.setflags(write=False)
+    return matrix

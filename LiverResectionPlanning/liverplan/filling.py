@@ -256,21 +256,27 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     # Boundary curves c0 (v = 0, corner 0 -> 1), d1 (u = 1, 1 -> 2), c1 (v = 1, 3 -> 2), d0 (u = 0, 0 -> 3).
     curves = [_boundary_curve(arc) for arc in (arcs[0], arcs[2][::-1], arcs[3][::-1], arcs[1])]
 
+    sampled = {}
+
     def boundary(grid_shape):
         """3D boundary samples (c0, c1, d0, d1) of a grid of that shape, and their chart coordinates."""
-        samples = [
-            curve(np.linspace(0.0, 1.0, grid_shape[axis])) for curve, axis in zip(curves, (0, 0, 1, 1))
-        ]
-        if conform is not None:
-            samples = [conform.project(sample) for sample in samples]
-        return samples, [chart.forward(sample) for sample in samples]
+        key = (int(grid_shape[0]), int(grid_shape[1]))
+        if key not in sampled:  # untangling asks for the final shape again: sample once
+            samples = [curve(np.linspace(0.0, 1.0, key[axis])) for curve, axis in zip(curves, (0, 0, 1, 1))]
+            # One projection and one chart transform for all four curves.
+            joined = np.concatenate(samples)
+            if conform is not None:
+                joined = conform.project(joined)
+            ends = np.cumsum([key[0], key[0], key[1]])
+            sampled[key] = np.split(joined, ends), np.split(chart.forward(joined), ends)
+        return sampled[key]
 
     samples, flat_boundary = boundary((n1, n2))
     flat = grids.coons(*flat_boundary)
     folded = grids.folded_cells(flat)
     untangled = False
     if folded and grids.is_simple(grids.ring(flat[..., :2])):
-        flat = grids.untangle(lambda grid_shape: boundary(grid_shape)[1], (n1, n2))
+        flat = grids.untangle(lambda grid_shape: boundary(grid_shape)[1], (n1, n2), start=flat)
         folded, untangled = grids.folded_cells(flat), True
     if folded:
         logger.warning(

@@ -16,8 +16,10 @@ from functools import lru_cache
 
 import numpy as np
 import vtk
+from scipy.linalg import get_lapack_funcs
 from vtk.util import numpy_support
 
+from .bspline import interpolate_grid, single_threaded_blas
 from .errors import InputError
 from .geometry import polydata_from_arrays
 
@@ -94,27 +96,25 @@ def folded_cells(flat: np.ndarray) -> int:
     is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
     first two coordinates are used.
     """
-    x, y = flat[..., 0], flat[..., 1]
     sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
-    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
-    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
-    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
-    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
-    positive = (
-        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
-        + (sign * (abx * bcy - aby * bcx) > 0)
-        + (sign * (dcx * bcy - dcy * bcx) > 0)
-        + (sign * (dcx * ady - dcy * adx) > 0)
-    )
-    return int(np.count_nonzero(positive < 3))
+    return int(np.count_nonzero(np.count_nonzero(_corner_jacobians(flat, sign) > 0, axis=-1) < 3))
 
 
 def is_simple(polygon: np.ndarray) -> bool:
-    """True when no two non-adjacent edges of the closed 2D polygon intersect."""
-    start = polygon
-    end = np.roll(polygon, -1, axis=0)
+    """True when no two non-adjacent edges of the closed 2D polygon intersect.
+
+    Only pairs of edges whose bounding boxes overlap are tested exactly (orientation
+    signs); the box test is one broadcast comparison of all pairs.
+    """
+    start = polygon[:, :2]
+    end = np.roll(start, -1, axis=0)
+    low, high = np.minimum(start, end), np.maximum(start, end)
     count = len(polygon)
-    i, j = np.triu_indices(count, k=2)
+    (x_low, y_low), (x_high, y_high) = low.T, high.T
+    # (count, count), closed boxes: touching edges are tested too.
+    overlap = (x_low[:, None] <= x_high) & (x_low <= x_high[:, None])
+    overlap &= (y_low[:, None] <= y_high) & (y_low <= y_high[:, None])
+    i, j = np.nonzero(np.triu(overlap, k=2))
     keep = ~((i == 0) & (j == count - 1))
     i, j = i[keep], j[keep]
 
@@ -126,23 +126,25 @@ def is_simple(polygon: np.ndarray) -> bool:
     return not bool(np.any(crossing))
 
 
-def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
+def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = None) -> np.ndarray:
     """A planar grid spanning given boundary curves, untangled by Winslow's equations.
 
     Solves ``a x_uu - 2 b x_uv + c x_vv = 0`` with ``a = |x_v|^2``, ``b = x_u . x_v``,
     ``c = |x_u|^2`` (Thompson, Warsi & Mastin 1985, ch. 6), boundary fixed: the inverse of
     a harmonic map onto the parameter square, which never folds on a simply connected
     planar domain (a folded Coons patch of a non-convex contour is the usual start).
-    Gauss-Seidel needs of the order of n^2 sweeps on an n x n grid but a handful once
-    started from the interpolated coarser solution, so grids are halved down to about
-    12 x 12, solved there from a Coons patch, and each finer grid starts from the
-    bilinear interpolation of the coarser one (nested iteration). Each level stops at
-    its first fold-free state, once converged (the sweeps no longer move the grid: a
-    coarse grid cannot resolve a narrow notch, so its folds may never vanish), or at
-    ``UNTANGLE_MAX_SWEEPS``, and keeps its least folded state (see ``_winslow_sweeps``).
-    At a sharp reentrant corner of the boundary the discrete solution can keep a few
-    folded cells; their vertices are then moved by a vectorised local search (see
-    ``_repair_folds``).
+
+    1. The equations are solved to convergence on a coarse grid of at most
+       ``WINSLOW_COARSE`` points a side (:func:`winslow_solve`: Picard iteration, each
+       step one direct solve of the frozen-coefficient system), from its Coons patch.
+       The result is the discrete Winslow solution itself, whatever the start or the
+       iteration; it carries the large-scale shape of the grid.
+    2. The fine grid is the fine Coons patch plus the coarse correction (Winslow minus
+       Coons, zero on the boundary) interpolated by cubic splines in (u, v): the
+       boundary stays exactly on the curves, a planar chart stays planar.
+    3. Cells still folded (a notch narrower than the coarse cells) are smoothed by
+       Winslow sweeps on the fine grid (``_winslow_sweeps``), and any left at a sharp
+       reentrant corner by a vectorised local search (``_repair_folds``).
 
     Parameters
     ----------
@@ -151,6 +153,8 @@ def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
         grid of that shape (as for :func:`coons`), k >= 2 coordinates each.
     shape : (int, int)
         The final grid shape.
+    start : (n1, n2, k) float ndarray, optional
+        The Coons patch of ``boundary_of(shape)``, when the caller has it already.
 
     Returns
     -------
@@ -159,21 +163,107 @@ def untangle(boundary_of, shape: tuple[int, int]) -> np.ndarray:
         coordinates drive the metric; further ones (a height) follow the same equations
         and so become harmonic functions over the planar domain.
     """
-    shapes = [tuple(shape)]
-    while min(shapes[-1]) > 12:
-        shapes.append(tuple((n + 1) // 2 for n in shapes[-1]))
-    flat = None
-    for level_shape in reversed(shapes):
-        c0, c1, d0, d1 = boundary_of(level_shape)
-        if flat is None:
-            flat = coons(c0, c1, d0, d1)
-        else:
-            flat = _refine(flat, level_shape)
-            flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = c0, c1, d0, d1
-        flat = _winslow_sweeps(flat)
+    shape = (int(shape[0]), int(shape[1]))
+    coarse_shape = (min(shape[0], WINSLOW_COARSE), min(shape[1], WINSLOW_COARSE))
+    coarse = coons(*boundary_of(coarse_shape))
+    solved = winslow_solve(coarse)
+    if coarse_shape == shape:
+        flat = solved
+    else:
+        flat = (coons(*boundary_of(shape)) if start is None else start) + interpolate_grid(
+            solved - coarse, shape
+        )
+        flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = boundary_of(shape)
     if folded_cells(flat):
-        flat = _repair_folds(flat)
+        flat = _winslow_sweeps(flat)
+        if folded_cells(flat):
+            flat = _repair_folds(flat)
     return flat
+
+
+#: Largest coarse grid side on which the Winslow equations are solved directly, the
+#: relative movement at which the Picard iteration has converged, and its step limit.
+WINSLOW_COARSE = 13
+WINSLOW_TOLERANCE = 1e-4
+WINSLOW_MAX_STEPS = 40
+
+
+def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> np.ndarray:
+    """The discrete Winslow grid with the boundary of ``flat`` (n1, n2, k), by Picard iteration.
+
+    Each step freezes the coefficients ``a, b, c`` (central differences, normalised by
+    ``a + c``) at the current grid and solves the linear 9-point system of all interior
+    points at once (one banded LU, every coordinate a right-hand side), until no point
+    moves by more than ``tolerance`` times the grid's extent (or ``WINSLOW_MAX_STEPS``).
+    Meant for coarse grids (a few hundred points): the system's layout is cached per shape.
+    """
+    n1, n2, k = flat.shape
+    if n1 < 3 or n2 < 3:
+        return flat.copy()
+    layout = _winslow_layout(n1, n2)
+    band_from, band_to, edge_from, edge_to, interior, boundary, width = layout
+    grid = flat.reshape(n1 * n2, k).copy()
+    extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
+    values = np.empty((9, n1 - 2, n2 - 2))
+    # LAPACK band storage with ``width`` extra rows on top for the LU's fill-in.
+    band = np.zeros((3 * width + 1, len(interior)))
+    (gbsv,) = get_lapack_funcs(("gbsv",), (band,))
+    edge = np.zeros((len(interior), len(boundary)))
+    with single_threaded_blas():
+        for _ in range(WINSLOW_MAX_STEPS):
+            g = grid.reshape(n1, n2, k)
+            u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
+            v = g[1:-1, 2:, :2] - g[1:-1, :-2, :2]
+            a = np.einsum("ijk,ijk->ij", v, v)
+            c = np.einsum("ijk,ijk->ij", u, u)
+            scale = np.maximum(a + c, 1e-300)
+            values[0] = -2.0
+            values[1] = values[2] = a / scale
+            values[3] = values[4] = c / scale
+            values[5] = values[6] = -0.5 * np.einsum("ijk,ijk->ij", u, v) / scale
+            values[7] = values[8] = -values[5]
+            flat_values = values.ravel()
+            band.flat[band_to] = flat_values[band_from]
+            edge.flat[edge_to] = flat_values[edge_from]
+            _, _, solution, info = gbsv(width, width, band, -(edge @ grid[boundary]))
+            if info != 0:  # a singular frozen system (all points of a stencil coincide)
+                break
+            moved = float(np.abs(solution[:, :2] - grid[interior, :2]).max())
+            grid[interior] = solution
+            if moved <= tolerance * extent:
+                break
+    return grid.reshape(n1, n2, k)
+
+
+@lru_cache(maxsize=16)
+def _winslow_layout(n1: int, n2: int):
+    """Where the 9 stencil weights of every interior point go: the banded matrix or the boundary's.
+
+    Stencil order: centre, (i+1, j), (i-1, j), (i, j+1), (i, j-1), (i+1, j+1),
+    (i-1, j-1), (i-1, j+1), (i+1, j-1); interior points numbered row by row, so the
+    system has ``n2 - 1`` bands on either side of the diagonal. Returns, for the weights
+    on interior neighbours, their indices in the flat (9, n1 - 2, n2 - 2) weights and
+    flat positions in the LAPACK band storage; the same for boundary neighbours in the
+    (interior x boundary) matrix; the interior and boundary point indices; the band width.
+    """
+    index = np.arange(n1 * n2).reshape(n1, n2)
+    inside = np.zeros((n1, n2), dtype=bool)
+    inside[1:-1, 1:-1] = True
+    interior, boundary = index[inside], index[~inside]
+    unknown = np.full(n1 * n2, -1)
+    unknown[interior] = np.arange(len(interior))
+    edge_column = np.full(n1 * n2, -1)
+    edge_column[boundary] = np.arange(len(boundary))
+    rows = np.arange(len(interior)).reshape(n1 - 2, n2 - 2)
+    offsets = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (-1, 1), (1, -1))
+    neighbour = np.stack([index[1 + di : n1 - 1 + di, 1 + dj : n2 - 1 + dj] for di, dj in offsets]).ravel()
+    row = np.broadcast_to(rows, (9, n1 - 2, n2 - 2)).ravel()
+    width = n2 - 1
+    column = unknown[neighbour]
+    on_band = column >= 0
+    band_to = (2 * width + row[on_band] - column[on_band]) * len(interior) + column[on_band]
+    edge_to = row[~on_band] * len(boundary) + edge_column[neighbour[~on_band]]
+    return np.flatnonzero(on_band), band_to, np.flatnonzero(~on_band), edge_to, interior, boundary, width
 
 
 def _corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
@@ -278,27 +368,6 @@ def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
         grown[:, :-1] |= vertices[:, 1:]
         vertices = grown
     return vertices
-
-
-def _refine(flat: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Bilinear interpolation (in the uniform grid parameters) of a grid onto a finer shape.
-
-    Separable: the interpolation matrices are applied one axis at a time, each a plain
-    matrix product (``A @ G @ B^T`` per coordinate) rather than one three-operand
-    contraction.
-    """
-    matrices = []
-    for coarse, fine in zip(flat.shape[:2], shape):
-        position = np.linspace(0.0, coarse - 1.0, fine)
-        lower = np.minimum(np.floor(position).astype(int), coarse - 2)
-        weight = position - lower
-        matrix = np.zeros((fine, coarse))
-        matrix[np.arange(fine), lower] = 1.0 - weight
-        matrix[np.arange(fine), lower + 1] = weight
-        matrices.append(matrix)
-    n1, n2, k = flat.shape
-    along_first = (matrices[0] @ flat.reshape(n1, n2 * k)).reshape(shape[0], n2, k)
-    return np.matmul(matrices[1], along_first)  # (fine1, fine2, k): (fine2, n2) @ (fine1, n2, k)
 
 
 #: Sweeps between fold and convergence checks of the Winslow iteration, and the largest
