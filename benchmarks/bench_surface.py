@@ -1,5 +1,10 @@
 """Filling and surface stages: contour -> 50 x 50 grid -> bicubic Bezier -> 200 x 200 mesh.
 
+The liver-case-a rows also run the whole path of ``bench_filling.BASELINE_COMMIT`` (the
+package read from git) on the same contour, and the fit and mesh once with BLAS left at
+the thread count the environment gives (the library limits it to one thread around its
+small-matrix products, ``liverplan.bspline.single_threaded_blas``).
+
 Targets (issue 4): fill_contour 50 x 50 + fit_bezier + mesh(200, 200) under 5 ms; editing
 one control point and re-meshing under 2 ms (timed both into a new mesh and into the
 displayed one, ``mesh(into=...)``). geomdl evaluates the same surface at the
@@ -11,6 +16,7 @@ initial sphere, EFA-smoothed to 100 points) folds and is untangled. Run directly
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -19,8 +25,11 @@ import numpy as np
 from geomdl import BSpline as GeomdlBSpline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "LiverResectionPlanning"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from liverplan import contour, efa, io  # noqa: E402
+from bench_filling import BASELINE_COMMIT, FillPath, package_at  # noqa: E402
+
+from liverplan import bspline, contour, efa, grids, io, surface  # noqa: E402
 from liverplan.filling import Sphere, fill_contour  # noqa: E402
 from liverplan.surface import fit_bezier, fit_bspline  # noqa: E402
 
@@ -67,6 +76,28 @@ def geomdl_twin(surface) -> GeomdlBSpline.Surface:
     twin.ctrlpts = surface.control_points.reshape(-1, 3).tolist()
     twin.knotvector_u, twin.knotvector_v = (k.tolist() for k in surface.knots)
     return twin
+
+
+@contextlib.contextmanager
+def blas_as_environment():
+    """Run the enclosed calls without the library's one-thread BLAS limit (for the ratio)."""
+    modules = (bspline, grids, surface)
+    saved = [module.single_threaded_blas for module in modules]
+    for module in modules:
+        module.single_threaded_blas = contextlib.nullcontext
+    try:
+        yield
+    finally:
+        for module, function in zip(modules, saved):
+            module.single_threaded_blas = function
+
+
+def _unlimited(function):
+    def run():
+        with blas_as_environment():
+            return function()
+
+    return run
 
 
 def stages():
@@ -128,6 +159,37 @@ def stages():
                 lambda: fill_contour(liver_points, shape=GRID),
             ),
         ]
+        baseline = FillPath(f"baseline {BASELINE_COMMIT}", package_at(BASELINE_COMMIT))
+        result += [
+            (
+                f"surface: fill_contour 50x50 + fit_bezier + mesh 200x200, liver-case-a contour, "
+                f"baseline {BASELINE_COMMIT}",
+                lambda: baseline.mesh(liver_points, liver_sphere),
+            ),
+            (
+                f"surface: fill_contour 50x50, liver-case-a contour, baseline {BASELINE_COMMIT}",
+                lambda: baseline.fill(liver_points, liver_sphere),
+            ),
+            (
+                "surface: fill_contour 50x50 + fit_bezier + mesh 200x200, liver-case-a contour, "
+                "BLAS threads of the environment",
+                _unlimited(
+                    lambda: fit_bezier(fill_contour(liver_points, shape=GRID, conform=liver_sphere)).mesh(
+                        RESOLUTION
+                    )
+                ),
+            ),
+        ]
+    result += [
+        (
+            "surface: fit_bezier + mesh 200x200, BLAS limited to one thread",
+            lambda: fit_bezier(grid).mesh(RESOLUTION),
+        ),
+        (
+            "surface: fit_bezier + mesh 200x200, BLAS threads of the environment",
+            _unlimited(lambda: fit_bezier(grid).mesh(RESOLUTION)),
+        ),
+    ]
     return result
 
 

@@ -38,11 +38,13 @@ __all__ = [
 ]
 
 #: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
-#: excite oscillations on badly folded grids) and the sweep limit per grid level.
+#: excite oscillations on badly folded grids) and their limit on the fine grid: on the
+#: real contours whose cells still fold at a slit-like notch, the fold repair succeeded
+#: from 75 sweeps on (it failed on two of the 48 from 50); each sweep costs 0.2-0.7 ms.
 UNTANGLE_RELAXATION = 1.5
+UNTANGLE_MAX_SWEEPS = 100
 #: Name of the field data array of a grid mesh holding its (count_u, count_v).
 GRID_SHAPE_ARRAY = "GridShape"
-UNTANGLE_MAX_SWEEPS = 200
 
 
 def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:

@@ -35,6 +35,7 @@ from .bspline import (
     grid_and_params,
     int_pair,
     separable_lstsq,
+    single_threaded_blas,
     validate_knots,
 )
 from .errors import InputError
@@ -207,8 +208,9 @@ class _TensorProductSurface:
             polydata, points, normals = grid_mesh(count_u, count_v)
         else:
             polydata, (points, normals) = into, grid_mesh_views(into, count_u, count_v)
-        _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
-        grid_normals(points, du, dv, out=normals)
+        with single_threaded_blas():  # (R, 4) x (4, 4) x (4, R) products: threads cost more than they give
+            _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
+            grid_normals(points, du, dv, out=normals)
         if into is not None:
             polydata.GetPoints().Modified()
             polydata.GetPointData().GetNormals().Modified()
@@ -486,9 +488,9 @@ def fit_bezier(grid, *, degree=(3, 3), params=None) -> BezierSurface:
     points, u, v = grid_and_params(grid, params)
     p, q = int_pair(degree, "degree", minimum=1)
     _check_size(points, (p + 1, q + 1), "degree", (p, q))
-    control = separable_lstsq(points, bernstein_matrix(u, p), bernstein_matrix(v, q))
-    surface = BezierSurface(control)
-    return _with_fit_stats(surface, points, u, v)
+    with single_threaded_blas():  # least squares with 4 unknowns per row: small matrices
+        control = separable_lstsq(points, bernstein_matrix(u, p), bernstein_matrix(v, q))
+        return _with_fit_stats(BezierSurface(control), points, u, v)
 
 
 def fit_bspline(
@@ -536,8 +538,9 @@ def fit_bspline(
         knots_v = validate_knots(knots[1], q, n_v, "knots_v")
     bu, bv = basis_matrix(u, knots_u, p), basis_matrix(v, knots_v, q)
     if weights is None:
-        surface = BSplineSurface(separable_lstsq(points, bu, bv), knots_u, knots_v)
-        return _with_fit_stats(surface, points, u, v)
+        with single_threaded_blas():
+            surface = BSplineSurface(separable_lstsq(points, bu, bv), knots_u, knots_v)
+            return _with_fit_stats(surface, points, u, v)
     weights = np.broadcast_to(np.asarray(weights, dtype=np.float64), (n_u, n_v))
     if not np.all(np.isfinite(weights)) or np.any(weights <= 0):
         raise InputError("NURBS weights must be finite and positive")

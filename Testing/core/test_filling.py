@@ -467,3 +467,89 @@ def test_filling_never_folds_on_real_liver_contours(case_a_dir, caplog):
             checked += 1
     assert checked == 16
     assert "folded cells" not in caplog.text
+
+
+def random_cuts(case, count, seed):
+    """Spherical cuts around the paper's initial sphere (centres, radii and directions drawn
+    with a fixed seed), EFA-smoothed to 100 points: the contours of benchmarks/bench_filling.py."""
+    from liverplan import contour, efa
+    from liverplan.errors import LiverPlanError
+
+    p_internal, p_external = contour.initial_reference_points(case.liver, case.tumours)
+    direction = (p_internal - p_external) / np.linalg.norm(p_internal - p_external)
+    radius = float(np.linalg.norm(p_internal - p_external))
+    rng = np.random.default_rng(seed)
+    found = []
+    while len(found) < count:
+        tilted = direction + 0.6 * rng.normal(size=3)
+        tilted /= np.linalg.norm(tilted)
+        r = radius * rng.uniform(0.6, 1.5)
+        centre = p_internal + 15.0 * rng.normal(size=3)
+        external = centre - r * tilted
+        try:
+            loop = contour.spherical_contour(case.liver, centre, external)
+        except LiverPlanError:
+            continue
+        found.append((efa.smooth_contour(loop.points, n_points=100), Sphere(tuple(external), r)))
+    return found
+
+
+def gnomonic(points, sphere):
+    """Gnomonic chart (n1, n2, 2) of grid points on a sphere, from its centre: injective on a cap."""
+    offsets = points - np.asarray(sphere.center)
+    axis = offsets.reshape(-1, 3).mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    e1 = np.cross(axis, [0.3, 0.5, 0.8])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    height = offsets @ axis
+    assert height.min() > 0
+    return np.stack([offsets @ e1 / height, offsets @ e2 / height], axis=-1)
+
+
+@pytest.mark.data
+@pytest.mark.slow
+def test_filling_never_folds_on_random_real_cuts_and_keeps_its_guarantees(case_a, caplog):
+    # The 24 cuts of the filling benchmark, in both charts: nearly all fold as Coons
+    # patches (non-convex charts, slit-like notches), so every stage of the untangling
+    # runs here. Checked independently: no folded cell in a chart the filling does not
+    # use, boundary on the contour, planar or spherical as the chart says.
+    untangled = 0
+    for smooth, sphere in random_cuts(case_a, 24, seed=1):
+        spacing = np.linalg.norm(np.diff(smooth, axis=0), axis=1).max()
+        for conform in (None, sphere):
+            with caplog.at_level(logging.WARNING, logger="liverplan.filling"):
+                grid = fill_contour(smooth, conform=conform)
+            untangled += grid.untangled
+            assert grid.folded_cells == 0
+            if conform is None:
+                assert cells_fold_free(in_plane(grid.points, smooth))
+            else:
+                assert (
+                    np.abs(np.linalg.norm(grid.points - sphere.center, axis=-1) - sphere.radius).max() < 1e-9
+                )
+                assert cells_fold_free(gnomonic(grid.points, sphere))
+            # The boundary runs along the contour: the interpolating arcs bulge between
+            # its points (measured up to 0.44 mm at a 4.2 mm spacing, at a tight notch).
+            assert distance_to_polyline(grid.boundary(), smooth).max() < 0.25 * spacing
+            corners = grid.points[[0, -1, -1, 0], [0, 0, -1, -1]]
+            if conform is None:
+                np.testing.assert_array_equal(corners, smooth[list(grid.corner_indices)])
+    assert untangled >= 40  # the oracle: these contours do exercise the untangling
+    assert "folded cells" not in caplog.text
+
+
+def test_untangled_planar_contour_stays_exactly_planar_with_the_same_boundary_as_its_coons_patch():
+    # The untangling moves interior points only: the boundary of the untangled grid is
+    # the boundary of the (folded) Coons patch of the same arcs, point for point.
+    from liverplan import grids
+
+    contour = kidney()
+    grid = fill_contour(contour, shape=(50, 50))
+    assert grid.untangled
+    assert plane_residual(grid.points, contour) < 1e-9
+    flat = in_plane(grid.points, contour)
+    ring = grids.ring(flat)
+    coons = grids.coons(flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :])
+    np.testing.assert_array_equal(grids.ring(coons), ring)
+    assert not cells_fold_free(coons) and cells_fold_free(flat)
