@@ -47,10 +47,10 @@ _BLAS_CONTROLLER = []
 def single_threaded_blas():
     """Run the enclosed BLAS/LAPACK calls on one thread (threadpoolctl), then restore the count.
 
-    For the small matrices of fitting, meshing and grid solves (tens to a few hundred
-    rows), a multithreaded OpenBLAS spends more time starting and synchronising threads
-    than computing, worst when the cores are busy (measured 6x slower for a 121 x 121
-    solve on a loaded 2-core machine, docs/performance.md). The limit is process-wide
+    For the small matrices of the surface fits (a few thousand rows, tens of columns), a
+    multithreaded OpenBLAS spends more time starting and synchronising threads than
+    computing, worst when the cores are busy (the full NURBS least squares was 8.7x
+    slower on a loaded 2-core machine, docs/performance.md). The limit is process-wide
     while the block runs, and the user's environment (OPENBLAS_NUM_THREADS...) is left
     alone. The library scan runs once; entering the block costs a few microseconds.
     """
@@ -364,9 +364,8 @@ def interpolate_grid(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """
     first, second = (_interpolation_matrix(c, f) for c, f in zip(grid.shape[:2], shape))
     n1, n2, k = grid.shape
-    with single_threaded_blas():
-        along_first = (first @ grid.reshape(n1, n2 * k)).reshape(shape[0], n2, k)
-        return np.matmul(second, along_first)
+    along_first = (first @ grid.reshape(n1, n2 * k)).reshape(shape[0], n2, k)
+    return np.matmul(second, along_first)
 
 
 @lru_cache(maxsize=32)

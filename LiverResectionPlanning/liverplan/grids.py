@@ -19,7 +19,7 @@ import vtk
 from scipy.linalg import get_lapack_funcs
 from vtk.util import numpy_support
 
-from .bspline import interpolate_grid, single_threaded_blas
+from .bspline import interpolate_grid
 from .errors import InputError
 from .geometry import polydata_from_arrays
 
@@ -28,6 +28,7 @@ __all__ = [
     "ring",
     "signed_area",
     "folded_cells",
+    "corner_jacobians",
     "is_simple",
     "untangle",
     "grid_triangles",
@@ -98,8 +99,19 @@ def folded_cells(flat: np.ndarray) -> int:
     is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
     first two coordinates are used.
     """
+    x, y = flat[..., 0], flat[..., 1]
     sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
-    return int(np.count_nonzero(np.count_nonzero(_corner_jacobians(flat, sign) > 0, axis=-1) < 3))
+    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
+    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
+    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
+    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
+    positive = (
+        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
+        + (sign * (abx * bcy - aby * bcx) > 0)
+        + (sign * (dcx * bcy - dcy * bcx) > 0)
+        + (sign * (dcx * ady - dcy * adx) > 0)
+    )
+    return int(np.count_nonzero(positive < 3))
 
 
 def is_simple(polygon: np.ndarray) -> bool:
@@ -145,8 +157,8 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
        Coons, zero on the boundary) interpolated by cubic splines in (u, v): the
        boundary stays exactly on the curves, a planar chart stays planar.
     3. Cells still folded (a notch narrower than the coarse cells) are smoothed by
-       Winslow sweeps on the fine grid (``_winslow_sweeps``), and any left at a sharp
-       reentrant corner by a vectorised local search (``_repair_folds``).
+       Winslow sweeps on the fine grid (``_winslow_sweeps``). Any left at a slit-like
+       notch are for a local repair (``liverplan.filling``).
 
     Parameters
     ----------
@@ -178,8 +190,6 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
         flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = boundary_of(shape)
     if folded_cells(flat):
         flat = _winslow_sweeps(flat)
-        if folded_cells(flat):
-            flat = _repair_folds(flat)
     return flat
 
 
@@ -211,29 +221,28 @@ def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> 
     band = np.zeros((3 * width + 1, len(interior)))
     (gbsv,) = get_lapack_funcs(("gbsv",), (band,))
     edge = np.zeros((len(interior), len(boundary)))
-    with single_threaded_blas():
-        for _ in range(WINSLOW_MAX_STEPS):
-            g = grid.reshape(n1, n2, k)
-            u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
-            v = g[1:-1, 2:, :2] - g[1:-1, :-2, :2]
-            a = np.einsum("ijk,ijk->ij", v, v)
-            c = np.einsum("ijk,ijk->ij", u, u)
-            scale = np.maximum(a + c, 1e-300)
-            values[0] = -2.0
-            values[1] = values[2] = a / scale
-            values[3] = values[4] = c / scale
-            values[5] = values[6] = -0.5 * np.einsum("ijk,ijk->ij", u, v) / scale
-            values[7] = values[8] = -values[5]
-            flat_values = values.ravel()
-            band.flat[band_to] = flat_values[band_from]
-            edge.flat[edge_to] = flat_values[edge_from]
-            _, _, solution, info = gbsv(width, width, band, -(edge @ grid[boundary]))
-            if info != 0:  # a singular frozen system (all points of a stencil coincide)
-                break
-            moved = float(np.abs(solution[:, :2] - grid[interior, :2]).max())
-            grid[interior] = solution
-            if moved <= tolerance * extent:
-                break
+    for _ in range(WINSLOW_MAX_STEPS):
+        g = grid.reshape(n1, n2, k)
+        u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
+        v = g[1:-1, 2:, :2] - g[1:-1, :-2, :2]
+        a = np.einsum("ijk,ijk->ij", v, v)
+        c = np.einsum("ijk,ijk->ij", u, u)
+        scale = np.maximum(a + c, 1e-300)
+        values[0] = -2.0
+        values[1] = values[2] = a / scale
+        values[3] = values[4] = c / scale
+        values[5] = values[6] = -0.5 * np.einsum("ijk,ijk->ij", u, v) / scale
+        values[7] = values[8] = -values[5]
+        flat_values = values.ravel()
+        band.flat[band_to] = flat_values[band_from]
+        edge.flat[edge_to] = flat_values[edge_from]
+        _, _, solution, info = gbsv(width, width, band, -(edge @ grid[boundary]))
+        if info != 0:  # a singular frozen system (all points of a stencil coincide)
+            break
+        moved = float(np.abs(solution[:, :2] - grid[interior, :2]).max())
+        grid[interior] = solution
+        if moved <= tolerance * extent:
+            break
     return grid.reshape(n1, n2, k)
 
 
@@ -268,7 +277,7 @@ def _winslow_layout(n1: int, n2: int):
     return np.flatnonzero(on_band), band_to, np.flatnonzero(~on_band), edge_to, interior, boundary, width
 
 
-def _corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
+def corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
     """Corner cross products (..., n1 - 1, n2 - 1, 4) of every cell of (..., n1, n2, k) grids, signed."""
     x, y = flat[..., 0], flat[..., 1]
     abx, aby = x[..., 1:, :-1] - x[..., :-1, :-1], y[..., 1:, :-1] - y[..., :-1, :-1]
@@ -277,99 +286,6 @@ def _corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
     dcx, dcy = x[..., 1:, 1:] - x[..., :-1, 1:], y[..., 1:, 1:] - y[..., :-1, 1:]
     corners = [abx * ady - aby * adx, abx * bcy - aby * bcx, dcx * bcy - dcy * bcx, dcx * ady - dcy * adx]
     return sign * np.stack(corners, axis=-1)
-
-
-#: Pattern-search steps per colour and round of the fold repair.
-PATTERN_STEPS = 4
-
-
-def _repair_folds(flat: np.ndarray, rounds: int = 18) -> np.ndarray:
-    """Move the interior vertices of folded cells until no cell folds (vectorised search).
-
-    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
-    2000): each vertex is placed where the worst of its four cells is best, measured by
-    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
-    and oriented, see :func:`folded_cells`). The vertices of folded cells (and, in the
-    second and third of every three rounds, one or two rings of their neighbours: a fold
-    squeezed between fixed vertices needs room made around it) are moved together, one of four colours
-    ``(i % 2, j % 2)`` at a time (two vertices of a colour share no cell, so their moves
-    are independent), each to the best of a pattern of candidate positions around it:
-    the mean of its four neighbours and points on rings of shrinking radius. Moves are
-    only kept when they improve; the least folded state is returned; further coordinates
-    (a height) stay.
-    """
-    flat = flat.copy()
-    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
-    n1, n2 = flat.shape[:2]
-    angles = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
-    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    radii = np.array([1.2, 0.6, 0.3, 0.15, 0.075, 0.03, 0.01])
-    pattern = (radii[:, None, None] * directions[None]).reshape(-1, 2)  # (56, 2), in units of the local step
-    best, best_folds = flat.copy(), n1 * n2
-    for round_index in range(rounds):
-        jacobians = _corner_jacobians(flat, sign)
-        folded = np.count_nonzero(jacobians > 0, axis=-1) < 3
-        folds = int(np.count_nonzero(folded))
-        if folds < best_folds:
-            best, best_folds = flat.copy(), folds
-        if not folds:
-            break
-        touched = _dilate_cells(folded, 1 + round_index % 3)
-        touched[[0, -1], :] = False
-        touched[:, [0, -1]] = False  # boundary vertices stay on the contour
-        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
-            i, j = np.nonzero(touched[pi::2, pj::2])
-            if len(i) == 0:
-                continue
-            i, j = 2 * i + pi, 2 * j + pj
-            rows = i[:, None, None] + np.arange(-1, 2)[None, :, None]
-            columns = j[:, None, None] + np.arange(-1, 2)[None, None, :]
-            for _ in range(PATTERN_STEPS):
-                flat[i, j, :2] = _best_position(flat[rows, columns, :2], sign, pattern)
-    if folded_cells(flat) < best_folds:
-        return flat
-    return best
-
-
-def _best_position(patch: np.ndarray, sign: float, pattern: np.ndarray) -> np.ndarray:
-    """Best of the candidate positions of the centres of 3 x 3 vertex patches (m, 3, 3, 2).
-
-    Candidates: the current centre, the mean of its four neighbours, and the centre plus
-    ``pattern`` (C, 2) scaled by the local step. The score of a position is the smallest,
-    over the four cells around the centre, of the cell's second-smallest corner Jacobian;
-    the current centre wins ties, so a vertex only moves when its worst cell improves.
-    """
-    centre = patch[:, 1, 1]
-    step = 0.5 * (
-        np.linalg.norm(patch[:, 2, 1] - patch[:, 0, 1], axis=1)
-        + np.linalg.norm(patch[:, 1, 2] - patch[:, 1, 0], axis=1)
-    )
-    neighbours = 0.25 * (patch[:, 0, 1] + patch[:, 2, 1] + patch[:, 1, 0] + patch[:, 1, 2])
-    candidates = np.concatenate(
-        [centre[:, None], neighbours[:, None], centre[:, None] + step[:, None, None] * pattern[None]], axis=1
-    )  # (m, C + 2, 2)
-    trial = np.broadcast_to(patch[:, None], (len(patch), candidates.shape[1], 3, 3, 2)).copy()
-    trial[:, :, 1, 1] = candidates
-    score = np.sort(_corner_jacobians(trial, sign), axis=-1)[..., 1].min(axis=(-1, -2))  # (m, C + 2)
-    best = np.argmax(score, axis=1)  # the first maximum: the current centre on ties
-    return candidates[np.arange(len(patch)), best]
-
-
-def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
-    """Vertices (n1, n2) within ``grow - 1`` vertex rings of the given cells (n1 - 1, n2 - 1)."""
-    n1, n2 = cells.shape[0] + 1, cells.shape[1] + 1
-    vertices = np.zeros((n1, n2), dtype=bool)
-    for a in (0, 1):
-        for b in (0, 1):
-            vertices[a : n1 - 1 + a, b : n2 - 1 + b] |= cells
-    for _ in range(grow - 1):
-        grown = vertices.copy()
-        grown[1:] |= vertices[:-1]
-        grown[:-1] |= vertices[1:]
-        grown[:, 1:] |= vertices[:, :-1]
-        grown[:, :-1] |= vertices[:, 1:]
-        vertices = grown
-    return vertices
 
 
 #: Sweeps between fold and convergence checks of the Winslow iteration, and the largest

@@ -208,9 +208,8 @@ class _TensorProductSurface:
             polydata, points, normals = grid_mesh(count_u, count_v)
         else:
             polydata, (points, normals) = into, grid_mesh_views(into, count_u, count_v)
-        with single_threaded_blas():  # (R, 4) x (4, 4) x (4, R) products: threads cost more than they give
-            _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
-            grid_normals(points, du, dv, out=normals)
+        _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
+        grid_normals(points, du, dv, out=normals)
         if into is not None:
             polydata.GetPoints().Modified()
             polydata.GetPointData().GetNormals().Modified()
@@ -537,10 +536,16 @@ def fit_bspline(
         knots_u = validate_knots(knots[0], p, n_u, "knots_u")
         knots_v = validate_knots(knots[1], q, n_v, "knots_v")
     bu, bv = basis_matrix(u, knots_u, p), basis_matrix(v, knots_v, q)
+    with single_threaded_blas():  # the full NURBS system (n1 n2 x n_u n_v) was 8.7x faster on one thread
+        return _fit_bspline(points, u, v, bu, bv, knots_u, knots_v, weights)
+
+
+def _fit_bspline(points, u, v, bu, bv, knots_u, knots_v, weights) -> BSplineSurface:
+    """The least squares of :func:`fit_bspline` on its checked inputs (basis matrices ``bu``, ``bv``)."""
+    n_u, n_v = bu.shape[1], bv.shape[1]
     if weights is None:
-        with single_threaded_blas():
-            surface = BSplineSurface(separable_lstsq(points, bu, bv), knots_u, knots_v)
-            return _with_fit_stats(surface, points, u, v)
+        surface = BSplineSurface(separable_lstsq(points, bu, bv), knots_u, knots_v)
+        return _with_fit_stats(surface, points, u, v)
     weights = np.broadcast_to(np.asarray(weights, dtype=np.float64), (n_u, n_v))
     if not np.all(np.isfinite(weights)) or np.any(weights <= 0):
         raise InputError("NURBS weights must be finite and positive")
