@@ -171,6 +171,35 @@ def grid_differences(items, current: FillPath, baseline: FillPath) -> np.ndarray
     )
 
 
+def reference_plan(package) -> str:
+    """Resected volume and margin of the real-case command-line test's sphere, planned by ``package``.
+
+    The sphere of ``Testing/core/test_cli.py``: the external point 60 mm from the tumour's
+    centre along the paper's direction, the radius holding the tumour with a 10 mm margin,
+    EFA power 0.99. A leak is reported as such (the plan refuses to give a volume).
+    """
+    name = package.__name__
+    modules = {
+        m: importlib.import_module(f"{name}.{m}") for m in ("io", "contour", "geometry", "plan", "errors")
+    }
+    case = modules["io"].read_case(_case_dir())
+    p_internal, p_external = modules["contour"].initial_reference_points(case.liver, case.tumours)
+    centre = modules["geometry"].centre_of_mass(case.tumours[0])
+    direction = (p_external - centre) / np.linalg.norm(p_external - centre)
+    p_external = centre + 60.0 * direction
+    radius = np.linalg.norm(modules["geometry"].points_of(case.tumours[0]) - p_external, axis=1).max() + 10.0
+    p_internal = p_external - radius * direction
+    try:
+        plan = modules["plan"].plan_resection(case, p_internal=p_internal, p_external=p_external, power=0.99)
+    except modules["errors"].LiverPlanError as error:
+        return f"no plan: {error}"
+    margin = min(m.min_mm for m in plan.margins)
+    return (
+        f"resected {plan.volumes['resected_ml']:.3f} ml, remnant {plan.volumes['remnant_percent']:.3f} %, "
+        f"smallest margin {margin:.3f} mm, Bezier fit rms {plan.surface.fit_rms_mm:.2f} mm"
+    )
+
+
 def summary(repeat: int = 3) -> list[str]:
     """Median and worst per-contour times of every path, their folded cells, grid differences."""
     state = _setup()
@@ -206,6 +235,10 @@ def summary(repeat: int = 3) -> list[str]:
         f"{np.median(difference):.2f} mm, 90th percentile {np.percentile(difference, 90):.2f} mm, "
         f"worst {difference.max():.2f} mm"
     )
+    for path, package in zip(paths[:2], (sys.modules["liverplan"], package_at(BASELINE_COMMIT))):
+        lines.append(
+            f"filling: liver-case-a plan of the test_cli sphere, {path.label}: {reference_plan(package)}"
+        )
     return lines
 
 

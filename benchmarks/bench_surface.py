@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_filling import BASELINE_COMMIT, FillPath, package_at  # noqa: E402
 
-from liverplan import bspline, contour, efa, grids, io, surface  # noqa: E402
+from liverplan import bspline, contour, efa, io, surface  # noqa: E402
 from liverplan.filling import Sphere, fill_contour  # noqa: E402
 from liverplan.surface import fit_bezier, fit_bspline  # noqa: E402
 
@@ -81,7 +81,7 @@ def geomdl_twin(surface) -> GeomdlBSpline.Surface:
 @contextlib.contextmanager
 def blas_as_environment():
     """Run the enclosed calls without the library's one-thread BLAS limit (for the ratio)."""
-    modules = (bspline, grids, surface)
+    modules = (bspline, surface)
     saved = [module.single_threaded_blas for module in modules]
     for module in modules:
         module.single_threaded_blas = contextlib.nullcontext
@@ -180,7 +180,16 @@ def stages():
                 ),
             ),
         ]
+    weights = 1.0 + 0.1 * np.random.default_rng(0).random((6, 6))  # not separable: the full system
     result += [
+        (
+            "surface: fit_bspline 6x6 NURBS, general weights, BLAS limited to one thread",
+            lambda: fit_bspline(grid, weights=weights),
+        ),
+        (
+            "surface: fit_bspline 6x6 NURBS, general weights, BLAS threads of the environment",
+            _unlimited(lambda: fit_bspline(grid, weights=weights)),
+        ),
         (
             "surface: fit_bezier + mesh 200x200, BLAS limited to one thread",
             lambda: fit_bezier(grid).mesh(RESOLUTION),
