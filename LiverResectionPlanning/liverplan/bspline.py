@@ -53,11 +53,19 @@ def single_threaded_blas():
     slower on a loaded 2-core machine, docs/performance.md). The limit is process-wide
     while the block runs, and the user's environment (OPENBLAS_NUM_THREADS...) is left
     alone. The library scan runs once; entering the block costs a few microseconds.
+    Without threadpoolctl (a Python that lacks it, e.g. an application's bundled one) the
+    block runs unlimited.
     """
     if not _BLAS_CONTROLLER:
-        from threadpoolctl import ThreadpoolController
-
-        _BLAS_CONTROLLER.append(ThreadpoolController())
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:
+            _BLAS_CONTROLLER.append(None)
+        else:
+            _BLAS_CONTROLLER.append(ThreadpoolController())
+    if _BLAS_CONTROLLER[0] is None:
+        yield
+        return
     with _BLAS_CONTROLLER[0].limit(limits=1, user_api="blas"):
         yield
 

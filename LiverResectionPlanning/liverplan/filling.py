@@ -212,10 +212,11 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     5. If a cell folds in the chart (:func:`liverplan.grids.folded_cells`), solve
        Winslow's equations ``a x_uu - 2 b x_uv + c x_vv = 0`` with the boundary fixed
        (:func:`liverplan.grids.untangle`: Thompson, Warsi & Mastin, *Numerical Grid
-       Generation*, 1985, ch. 6; Gauss-Seidel sweeps with nested iteration); the height
-       above the plane follows the same equations, so it becomes harmonic over the planar
-       domain. The continuous Winslow map never folds; cells still folded at a sharp
-       reentrant corner are repaired by local optimisation of their vertices. Any fold
+       Generation*, 1985, ch. 6; solved directly on a coarse grid, transferred to the fine
+       one by cubic splines, fine sweeps where cells still fold); the height above the
+       plane follows the same equations, so it becomes harmonic over the planar domain.
+       The continuous Winslow map never folds; cells still folded at a slit-like notch
+       are repaired by local optimisation of their vertices. Any fold
        left is counted in ``folded_cells`` (and logged); untangling is skipped when the
        contour is not simple in its mean plane.
     6. Map back: plane chart to 3D, or stereographic chart onto the sphere (every grid
