@@ -183,3 +183,14 @@ def test_single_threaded_blas_limits_inside_and_restores_after():
             pass
         assert blas_threads() == [1] * len(before)
     assert blas_threads() == before
+
+
+def test_single_threaded_blas_runs_unlimited_without_threadpoolctl(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "threadpoolctl", None)  # "import threadpoolctl" fails
+    monkeypatch.setattr(bspline, "_BLAS_CONTROLLER", [])
+    with bspline.single_threaded_blas():
+        solved = np.linalg.solve(np.eye(3) * 2.0, np.ones(3))
+    np.testing.assert_array_equal(solved, 0.5)
+    assert bspline._BLAS_CONTROLLER == [None]
