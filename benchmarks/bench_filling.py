@@ -11,16 +11,19 @@ read from git into a temporary folder and imported under another name, so every 
 runs in the same process on the same contours. Needs LIVERPLAN_DATA and git.
 
 ``stages()`` times all 48 fills per call; ``summary()`` (printed by run.py) gives the
-median and worst single fill of every path, timed one contour at a time, and how far the
-current grids lie from the baseline's.
+median and worst single fill of every path, timed one contour at a time, how far the
+current grids lie from the baseline's, and the plan of the real-case command-line test's
+sphere made with the current and with the baseline package (resected volume, margin).
 """
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import importlib.util
 import io as bytes_io
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -79,6 +82,7 @@ def package_at(commit: str):
         capture_output=True,
     ).stdout
     folder = Path(tempfile.mkdtemp(prefix=f"liverplan-{commit}-"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)  # submodules import lazily: keep it until exit
     with tarfile.open(fileobj=bytes_io.BytesIO(archive)) as handle:
         handle.extractall(folder, filter="data")
     package_dir = folder / "LiverResectionPlanning" / "liverplan"
