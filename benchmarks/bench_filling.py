@@ -18,17 +18,9 @@ sphere made with the current and with the baseline package (resected volume, mar
 
 from __future__ import annotations
 
-import atexit
-import importlib
-import importlib.util
-import io as bytes_io
 import os
-import shutil
 import statistics
-import subprocess
 import sys
-import tarfile
-import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +28,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "LiverResectionPlanning"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from baselines import package_at  # noqa: E402
 
 from liverplan import contour, efa, filling, layouts  # noqa: E402
 from liverplan.errors import LiverPlanError  # noqa: E402
@@ -68,31 +63,6 @@ class FillPath:
 
     def mesh(self, points, conform):
         return self.surface.fit_bezier(self.fill(points, conform)).mesh(RESOLUTION)
-
-
-def package_at(commit: str):
-    """The ``liverplan`` package as of ``commit``, imported as ``liverplan_<commit>``."""
-    name = f"liverplan_{commit}"
-    if name in sys.modules:
-        return sys.modules[name]
-    archive = subprocess.run(
-        ["git", "archive", commit, "LiverResectionPlanning/liverplan"],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-    ).stdout
-    folder = Path(tempfile.mkdtemp(prefix=f"liverplan-{commit}-"))
-    atexit.register(shutil.rmtree, folder, ignore_errors=True)  # submodules import lazily: keep it until exit
-    with tarfile.open(fileobj=bytes_io.BytesIO(archive)) as handle:
-        handle.extractall(folder, filter="data")
-    package_dir = folder / "LiverResectionPlanning" / "liverplan"
-    spec = importlib.util.spec_from_file_location(
-        name, package_dir / "__init__.py", submodule_search_locations=[str(package_dir)]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def real_contours(case) -> list[tuple[np.ndarray, filling.Sphere | None]]:

@@ -19,11 +19,9 @@ and run in the same process, whose results are checked voxel for voxel against t
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -32,8 +30,12 @@ import SimpleITK as sitk
 import vtk
 from vtk.util import numpy_support
 
-from liverplan import layouts, margins, phantom, volumetry
-from liverplan.kernels.geometry import points_of, polydata_from_arrays
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from baselines import package_at  # noqa: E402
+
+from liverplan import layouts, margins, phantom, volumetry  # noqa: E402
+from liverplan.kernels.geometry import points_of, polydata_from_arrays  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The volumetry before the work on issue 14 items 4, 5 and 7 (the baseline rows).
@@ -47,23 +49,9 @@ TUMOUR_RADIUS = 15.0
 
 
 def baseline_volumetry():
-    """``liverplan.stages.volumetry`` (with its ``barrier``) as of BASELINE_COMMIT, read from git
-    and imported as ``liverplan._volumetry_baseline``: both run in the same process."""
-    modules = {}
-    for name in ("barrier", "volumetry"):
-        text = subprocess.run(
-            ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/{name}.py"],
-            cwd=ROOT, check=True, capture_output=True, text=True,
-        ).stdout.replace("from .barrier import", "from ._barrier_baseline import")
-        with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
-            handle.write(text)
-        spec = importlib.util.spec_from_file_location(f"liverplan._{name}_baseline", handle.name)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-        os.unlink(handle.name)
-        modules[name] = module
-    return modules["volumetry"]
+    """``lp.volumetry`` (with its ``barrier``) as of BASELINE_COMMIT, the whole package read
+    from git (:func:`baselines.package_at`): both versions run in the same process."""
+    return package_at(BASELINE_COMMIT).volumetry
 
 
 def _label_image(size=SIZE, spacing: float = SPACING) -> sitk.Image:
