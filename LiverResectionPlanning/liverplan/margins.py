@@ -346,13 +346,13 @@ def margin_map(
         distance = _bounded_map(points, solids, reach=reach, below=float(exact_below_mm), steps=steps)
     else:
         distance = np.full(len(points), np.inf)
-    for solid in solids if exact_below_mm is None else ():
-        # Points whose lower bound is beyond the reach keep the vertex distance (an upper
-        # bound within h); the others, the part near the tumour, take an exact distance.
-        lower, upper = solid.bounds(points)
-        near = np.flatnonzero(lower < reach)
-        distance = np.minimum(distance, upper)
-        distance[near] = np.minimum(distance[near], exact_signed(solid.distance, points[near]))
+        for solid in solids:
+            # Points whose lower bound is beyond the reach keep the vertex distance (an upper
+            # bound within h); the others, the part near the tumour, take an exact distance.
+            lower, upper = solid.bounds(points)
+            near = np.flatnonzero(lower < reach)
+            distance = np.minimum(distance, upper)
+            distance[near] = np.minimum(distance[near], exact_signed(solid.distance, points[near]))
     risk = np.zeros(len(points), np.uint8)
     risk[distance < threshold_mm + uncertainty_mm] = 1
     risk[distance < threshold_mm] = 2
