@@ -85,8 +85,8 @@ def exact_signed(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) 
     return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
 
 
-def _corner_bounds(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Per triangle, the largest distance from a point of it to its nearest corner (m,).
+def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
+    """Largest distance from a point of a triangle to its nearest corner.
 
     At most the circumradius (the circumcentre is the farthest point from the corners
     when inside) and at most the longest edge (the triangle's diameter).
@@ -96,12 +96,7 @@ def _corner_bounds(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
-    return np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca))
-
-
-def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
-    """Largest distance from a point of a triangle to its nearest corner (mm)."""
-    return float(np.max(_corner_bounds(points, triangles))) * (1 + 1e-9)
+    return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
 
 
 class ClosedSurface:
@@ -220,7 +215,8 @@ def signed_near(
     edge by edge, so the values are exact at both ends of every edge that crosses the
     surface (what a clip along the surface interpolates), the signs everywhere. A mesh
     with a few long edges (a skirt of 25 mm triangles around 1 mm ones) then needs exact
-    distances only within about a small edge of the surface. ``bands`` (n,) gives those
+    distances only within about a small edge of the surface (``band_mm`` is then not used
+    beyond being given). ``bands`` (n,) gives those
     per-vertex edges when the caller already has them (:func:`vertex_bands`), for several
     surfaces measured on one mesh.
     """
@@ -320,10 +316,10 @@ def _signed_near_per_vertex(solid: ClosedSurface, points: np.ndarray, triangles:
     ``h`` (4.9 mm on the liver of liver-case-a where the distances are typically within
     0.2 mm of ``d_v``), so it is refined before anything else is evaluated: one vertex per
     cell of a coarse grid (``SAMPLE_LEVELS`` times the median band, coarse to fine) among
-    the candidates gets its
-    exact distance, and ``|d(p)| >= |d(s)| - |p - s|`` (distances are 1-Lipschitz) from the
-    nearest samples ``s`` bounds the others. Only the candidates left within their band are
-    then evaluated: about a third of those the vertex bound alone leaves on liver-case-a.
+    the candidates gets its exact distance, and ``|d(p)| >= |d(s)| - |p - s|`` (distances
+    are 1-Lipschitz) from the nearest samples ``s`` bounds the others. Only the candidates
+    left within their band are then evaluated: about a third of those the vertex bound
+    alone leaves on liver-case-a.
     """
     lower = lower_bounds(solid, points, band)
     typical = float(np.median(band))
