@@ -16,11 +16,8 @@ least-squares line through (log n, log median time). Needs LIVERPLAN_DATA and gi
 
 from __future__ import annotations
 
-import importlib.util
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -32,6 +29,7 @@ from liverplan import distance, layouts, plan_resection, volumetry
 from liverplan import plan as plan_module
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from baselines import package_at  # noqa: E402
 from bench_plan import _case_dir, case_a_reference_points  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,32 +38,10 @@ SCALING_TRIANGLES = (10_000, 40_000, 160_000, 640_000)
 SCALING_REPEAT = 3
 
 
-def _module_from_git(name: str, replacements: dict[str, str]):
-    text = subprocess.run(
-        ["git", "show", f"{BASELINE_COMMIT}:LiverResectionPlanning/liverplan/{name}.py"],
-        cwd=ROOT, check=True, capture_output=True, text=True,
-    ).stdout
-    for old, new in replacements.items():
-        text = text.replace(old, new)
-    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as handle:
-        handle.write(text)
-    spec = importlib.util.spec_from_file_location(f"liverplan._{name}_baseline", handle.name)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    Path(handle.name).unlink()
-    return module
-
-
-_baseline = {}
-
-
 def baseline_margins():
-    """``liverplan.stages.margins`` of BASELINE_COMMIT, on the ``liverplan.kernels.distance`` of that commit."""
-    if not _baseline:
-        _baseline["distance"] = _module_from_git("distance", {})
-        _baseline["margins"] = _module_from_git("margins", {"from .distance import": "from ._distance_baseline import"})
-    return _baseline["margins"]
+    """``lp.margins`` of BASELINE_COMMIT, on that commit's ``distance`` (the whole package
+    read from git: :func:`baselines.package_at`)."""
+    return package_at(BASELINE_COMMIT).margins
 
 
 def baseline_evaluate(plan, case) -> dict:

@@ -317,7 +317,10 @@ def evaluate_resections(resections, meshes, case, label, parameters, timer) -> d
                 chosen = margin if not chosen.cuts_tumour else chosen
         margins.append(chosen)
     maps = [
-        timer.run("margin map", 0.02 / len(meshes), margin_stage.margin_map, m, case.tumours, threshold_mm=threshold)
+        timer.run(
+            "margin map", 0.02 / len(meshes), margin_stage.margin_map, m, case.tumours, threshold_mm=threshold,
+            exact_within_mm=threshold + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM, exact_below_mm=threshold,
+        )
         for m in meshes
     ]
     contacts = [timer.run("vessel contacts", 0.03 / len(meshes), margin_stage.vessel_contacts, p, case.vessels) for p in inside]
