@@ -125,7 +125,9 @@ def _same(result, baseline) -> bool:
 
 def main(repeat: int = 7) -> None:
     """Median of ``repeat`` runs of each stage, the stages interleaved in every round (the
-    machine's load then weighs on each alike: the ratios are the numbers to read)."""
+    machine's load then weighs on each alike: the ratios are the numbers to read), as
+    wall time and as this process's CPU time (all its threads: less sensitive to the
+    other processes on a shared machine)."""
     logging.disable(logging.WARNING)  # the findings of the partial plans, once per run
     named = stages()
     result = named[2][1]()
@@ -137,23 +139,27 @@ def main(repeat: int = 7) -> None:
     for _, function in named:
         function()
     times = [[] for _ in named]
+    cpu = [[] for _ in named]
     for _ in range(repeat):
-        for row, (_, function) in zip(times, named):
-            start = time.perf_counter()
+        for row, cpu_row, (_, function) in zip(times, cpu, named):
+            start, start_cpu = time.perf_counter(), time.process_time()
             function()
             row.append(time.perf_counter() - start)
-    rows = [(name, float(np.median(row))) for (name, _), row in zip(named, times)]
-    for name, seconds in rows:
-        print(f"{name:<55} {1000 * seconds:9.1f} ms")
-    print(f"5 resections / 1 (resection_volumes): {rows[2][1] / rows[0][1]:.2f}x (target at most 1.5x)")
-    print(f"5 resections / 1 (multi_resection_volumes): {rows[2][1] / rows[1][1]:.2f}x")
-    print(f"scan conversion of the 5 planes: {rows[3][1] / rows[2][1]:.0%} of the 5-resection time")
-    print(
-        f"baseline: 5 resections / 1 (resection_volumes) {rows[6][1] / rows[4][1]:.2f}x, "
-        f"/ 1 (multi_resection_volumes) {rows[6][1] / rows[5][1]:.2f}x; "
-        f"today / baseline: 1 plane {rows[0][1] / rows[4][1]:.2f}x, multi 1 plane {rows[1][1] / rows[5][1]:.2f}x, "
-        f"5 planes {rows[2][1] / rows[6][1]:.2f}x"
-    )
+            cpu_row.append(time.process_time() - start_cpu)
+    for label, columns in (("wall", times), ("CPU", cpu)):
+        rows = [(name, float(np.median(row))) for (name, _), row in zip(named, columns)]
+        print(f"--- {label} time, median of {repeat}")
+        for name, seconds in rows:
+            print(f"{name:<55} {1000 * seconds:9.1f} ms")
+        print(f"5 resections / 1 (resection_volumes): {rows[2][1] / rows[0][1]:.2f}x (target at most 1.5x)")
+        print(f"5 resections / 1 (multi_resection_volumes): {rows[2][1] / rows[1][1]:.2f}x")
+        print(f"scan conversion of the 5 planes: {rows[3][1] / rows[2][1]:.0%} of the 5-resection time")
+        print(
+            f"baseline: 5 resections / 1 (resection_volumes) {rows[6][1] / rows[4][1]:.2f}x, "
+            f"/ 1 (multi_resection_volumes) {rows[6][1] / rows[5][1]:.2f}x; "
+            f"today / baseline: 1 plane {rows[0][1] / rows[4][1]:.2f}x, multi 1 plane {rows[1][1] / rows[5][1]:.2f}x, "
+            f"5 planes {rows[2][1] / rows[6][1]:.2f}x"
+        )
 
 
 if __name__ == "__main__":
