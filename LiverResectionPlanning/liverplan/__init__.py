@@ -42,7 +42,7 @@ LAYERS = ("kernels", "cases", "stages", "planning", "outputs", "cohort")
 _SUBMODULES = {
     "errors": "errors",
     "cli": "cli",
-    **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "efa", "geometry", "grids", "validation")},
+    **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "efa", "geometry", "grids", "sides", "validation")},
     **{name: f"cases.{name}" for name in ("case", "casefiles", "io", "layouts", "names", "phantom")},
     **{
         name: f"stages.{name}"

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import SimpleITK as sitk
 
-from liverplan import barrier, volumetry
+from liverplan import barrier, sides, volumetry
 from liverplan.kernels.geometry import polydata_from_arrays
 
 
@@ -33,7 +33,7 @@ def test_occupied_blocks_match_a_direct_count(shape):
 
 
 def _segments_with_a_liver_end(crossings, grid, liver):
-    keys, sums = barrier.hit_segments(crossings, grid)
+    keys, sums = sides.hit_segments(crossings, grid)
     lower, axis = np.divmod(keys, 3)
     upper = lower + grid.strides[axis]
     touching = liver[lower] | liver[upper]
@@ -62,7 +62,7 @@ def test_triangles_near_keep_every_crossing_of_a_liver_segment(kind):
     labels = ((((i - 12) / 9.0) ** 2 + ((j - 13) / 6.0) ** 2 + ((k - 9) / 5.0) ** 2) <= 1).astype(np.uint8)
     labels[2:4, 20:22, 25:27] = 2  # a detached islet: blocks far from the main body
     liver = labels.ravel() >= 1
-    grid = barrier.VoxelGrid(size)
+    grid = sides.VoxelGrid(size)
     points, triangles = _mesh(rng, kind)
     whole = barrier.surface_crossings(points, triangles, size)
     kept = barrier.triangles_near(points, triangles, barrier.occupied_blocks(labels, 1))
@@ -114,7 +114,7 @@ def test_scan_of_the_near_triangles_in_one_pass_keeps_every_crossing_of_a_liver_
     labels = ((((i - 12) / 9.0) ** 2 + ((j - 13) / 6.0) ** 2 + ((k - 9) / 5.0) ** 2) <= 1).astype(np.uint8)
     labels[2:4, 20:22, 25:27] = 2
     liver = labels.ravel() >= 1
-    grid = barrier.VoxelGrid(size)
+    grid = sides.VoxelGrid(size)
     occupied = barrier.occupied_blocks(labels, 1)
     points, triangles = _mesh(rng, kind)
     points[::11] = np.round(points[::11] * 2) / 2  # vertices on lattice lines and half-way
@@ -147,10 +147,10 @@ def test_segment_set_membership_matches_the_sorted_keys():
     n_voxels = 5000
     keys = np.unique(rng.integers(0, 3 * n_voxels, 2000))
     queries = np.concatenate([keys, rng.integers(0, 3 * n_voxels, 4000)])
-    segments = barrier.SegmentSet(keys, n_voxels)
-    assert np.array_equal(barrier.is_touched(queries, segments), barrier.is_touched(queries, keys))
+    segments = sides.SegmentSet(keys, n_voxels)
+    assert np.array_equal(sides.is_touched(queries, segments), sides.is_touched(queries, keys))
     others = np.unique(rng.integers(0, 3 * n_voxels, 500))
-    shared = barrier.SegmentSet(others, n_voxels, bits=segments.bits)
+    shared = sides.SegmentSet(others, n_voxels, bits=segments.bits)
     assert np.array_equal(shared.contains(queries), np.isin(queries, np.union1d(keys, others)))
     shared.remove(others)
     segments.remove(keys)

@@ -18,7 +18,7 @@ import SimpleITK as sitk
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from liverplan import barrier, distance, extension, geometry, phantom, plan_resection
+from liverplan import barrier, distance, extension, geometry, phantom, plan_resection, sides
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
@@ -203,7 +203,7 @@ def test_leak_check_finds_every_growth_across_a_holed_or_folded_barrier(tilt, of
         triangles = np.vstack([triangles, extra + len(points)])
         points = np.vstack([points, extra_points])
     index_points = points  # the sheet is built in index space
-    grid = barrier.VoxelGrid(size)
+    grid = sides.VoxelGrid(size)
     crossings = barrier.surface_crossings(index_points, triangles, size)
     barrier_flags = np.zeros(grid.size.prod(), bool)
     barrier_flags[grid.flat(crossings.marked)] = True
@@ -222,6 +222,6 @@ def test_leak_check_finds_every_growth_across_a_holed_or_folded_barrier(tilt, of
     # voxel there lies more than 0.87 voxel above it; a pocket under a fold counts: the
     # growth went through a hole of the plane to get there).
     truth = bool(np.any(grown & (side > 0.5)))
-    hit_keys, hit_sums = barrier.hit_segments(crossings, grid)
-    found = barrier.leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier_flags, grown)
+    hit_keys, hit_sums = sides.hit_segments(crossings, grid)
+    found = sides.leak_crossings(crossings, grid, hit_keys, hit_sums, liver, barrier_flags, grown)
     assert (len(found) > 0) == truth

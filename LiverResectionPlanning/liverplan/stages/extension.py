@@ -7,6 +7,10 @@ the surgeon's cut is sound. The surface mesh is therefore extended by a skirt: f
 boundary vertex, across the edge (perpendicular to it in the surface's tangent plane, or
 along the extraction sphere for a spherical cut), away from the patch, for ``distance_mm``. Only the part of the surface inside the liver counts for volumetry and
 margins, so the skirt changes nothing where the edge was already outside.
+
+:func:`extend_edges` continues any triangle mesh (its points and triangles) by one row of
+skirt in its tangent plane: the volumetry's ``edge_extension_mm``, before the surface is
+scan-converted.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from vtk.util import numpy_support
 from ..errors import InputError
 from ..kernels.geometry import points_of, polydata_from_arrays, triangles_of
 
-__all__ = ["extend_grid_mesh", "grid_boundary"]
+__all__ = ["extend_grid_mesh", "grid_boundary", "extend_edges"]
 
 
 def grid_boundary(count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
@@ -180,3 +184,63 @@ def extend_grid_mesh(
         tcoord_array.SetName("TCoords")
         extended.GetPointData().SetTCoords(tcoord_array)
     return extended
+
+
+def extend_edges(
+    points: np.ndarray, triangles: np.ndarray, distance_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh with a skirt continuing it beyond its boundary by ``distance_mm``.
+
+    Each boundary edge a -> b (used by one triangle, oriented as in it) is pushed along
+    ``t x n``: t its direction, n the area-weighted normal of the triangles within three
+    median edge lengths (so the thin, folded cells at the corners of a patch spanning a
+    smooth contour do not decide). For a consistently wound mesh that is the outward
+    direction in the surface's tangent plane. A boundary vertex moves along the mitre of
+    its two edges (at most twice the distance), so the skirt closes at sharp corners; its
+    triangles are wound like their neighbours. A first-order (tangent) continuation: it
+    lets a surface whose edge lies on the liver surface, up to fitting error, cut through
+    the voxelised liver.
+    """
+    if distance_mm <= 0:
+        return points, triangles
+    from scipy.spatial import cKDTree
+
+    directed = triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    ordered = np.sort(directed, axis=1)
+    base = int(triangles.max()) + 1
+    _, inverse, counts = np.unique(
+        ordered[:, 0] * base + ordered[:, 1], return_inverse=True, return_counts=True
+    )
+    edges = directed[counts[inverse] == 1]
+    if len(edges) == 0:
+        return points, triangles
+    corners = points[triangles]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])  # 2 x area x normal
+    lengths = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)
+    radius = 3.0 * float(np.median(lengths))
+    start, end = points[edges[:, 0]], points[edges[:, 1]]
+    found = cKDTree(corners.mean(axis=1)).query_ball_point(0.5 * (start + end), radius)
+    counts_found = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    owner = np.repeat(np.arange(len(edges)), counts_found)
+    normal = np.zeros((len(edges), 3))
+    if counts_found.sum():
+        np.add.at(normal, owner, cross[np.concatenate([f for f in found if f]).astype(np.int64)])
+    outward = np.cross(end - start, normal)
+    size = np.linalg.norm(outward, axis=1, keepdims=True)
+    outward = np.divide(outward, size, out=np.zeros_like(outward), where=size > 1e-300)
+    vertices, slot = np.unique(edges.ravel(), return_inverse=True)
+    per_slot = np.repeat(outward, 2, axis=0)
+    mitre = np.zeros((len(vertices), 3))
+    np.add.at(mitre, slot, per_slot)
+    norm = np.linalg.norm(mitre, axis=1, keepdims=True)
+    mitre = np.divide(mitre, norm, out=np.zeros_like(mitre), where=norm > 1e-12)
+    # Stretch along the mitre so that each edge moves by the full distance (capped at 2x).
+    cosine = np.ones(len(vertices))
+    np.minimum.at(cosine, slot, np.einsum("ij,ij->i", mitre[slot], per_slot))
+    stretch = np.where(norm[:, 0] > 1e-12, 1.0 / np.clip(cosine, 0.5, 1.0), 0.0)
+    moved = points[vertices] + distance_mm * stretch[:, None] * mitre
+    new_index = len(points) + slot.reshape(-1, 2)
+    a, b = edges[:, 0], edges[:, 1]
+    a2, b2 = new_index[:, 0], new_index[:, 1]
+    skirt = np.concatenate([np.stack([b, a, a2], 1), np.stack([b, a2, b2], 1)])
+    return np.concatenate([points, moved]), np.concatenate([triangles, skirt])

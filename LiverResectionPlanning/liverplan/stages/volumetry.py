@@ -31,21 +31,17 @@ import vtk
 
 from ..errors import InputError, InvalidPlanError, ResectionLeakError
 from ..kernels.barrier import (
-    SegmentSet,
     SurfaceCrossings,
-    VoxelGrid,
     as_triangle_mesh,
-    assign_sides,
     barrier_mask,
-    extend_edges,
-    hit_segments,
-    leak_crossings,
     mirrors,
     occupied_blocks,
     surface_crossings,
     to_index,
 )
 from ..kernels.geometry import as_points, index_to_physical, label_from_surface, physical_to_index
+from ..kernels.sides import SegmentSet, VoxelGrid, assign_sides, hit_segments, leak_crossings
+from .extension import extend_edges
 
 __all__ = [
     "Volumetry",
@@ -411,7 +407,7 @@ def resection_volumes(
         Parenchyma label.
     edge_extension_mm : float
         Continue the surface beyond its edge by this much (tangentially, see
-        :func:`liverplan.kernels.barrier.extend_edges`) before rasterising it. A surface fitted to
+        :func:`liverplan.stages.extension.extend_edges`) before rasterising it. A surface fitted to
         a contour on the liver surface has its edge on the liver surface only up to the
         fit's error (tenths of a millimetre); 1-2 voxels of extension let it cut through
         the voxelised liver. 0 (the default) uses the surface as given.
@@ -831,8 +827,8 @@ def multi_resection_volumes(
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    from ..kernels.barrier import _walk_off_barrier as walk_off_barrier
-    from ..kernels.barrier import is_touched, neighbours
+    from ..kernels.sides import _walk_off_barrier as walk_off_barrier
+    from ..kernels.sides import is_touched, neighbours
 
     _check_label(liver_label, liver_value)
     surfaces = list(surfaces)
@@ -1110,7 +1106,7 @@ def _resection_side(edges, number, seeds, n_nodes, connected_components, coo_mat
     The components joined to the seeds' across the other surfaces only: what the growth
     of :func:`resection_volumes` reaches with this surface alone as the barrier. A crossing
     of this surface with that region on both sides means the surface does not separate
-    the liver (as :func:`liverplan.kernels.barrier.leak_crossings`).
+    the liver (as :func:`liverplan.kernels.sides.leak_crossings`).
     """
     other = edges[edges[:, 2] != number]
     graph = coo_matrix((np.ones(len(other)), (other[:, 0], other[:, 1])), shape=(n_nodes, n_nodes))
