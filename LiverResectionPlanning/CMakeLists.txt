@@ -58,7 +58,9 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/stages/contour.py
   liverplan/stages/extension.py
   liverplan/stages/filling.py
+  liverplan/stages/labelmaps.py
   liverplan/stages/margins.py
+  liverplan/stages/multivolumetry.py
   liverplan/stages/preview.py
   liverplan/stages/sphere_search.py
   liverplan/stages/surface.py

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from vtk.util import numpy_support
 
-from liverplan import contour, distance, geometry, layouts, margins, phantom, plan_resection, volumetry
+from liverplan import contour, distance, geometry, labelmaps, layouts, margins, phantom, plan_resection
 from liverplan import preview as preview_module
 from liverplan.stages.preview import DragPreview
 
@@ -58,8 +58,8 @@ def _cold_command(case_dir: Path, p_internal, p_external):
 def _cold_caches():
     """Forget the cached closed surfaces, label images and voxelised tumours (nothing reused)."""
     distance._closed_surfaces.clear()
-    volumetry._labelmaps.clear()
-    volumetry._voxelised.clear()
+    labelmaps._labelmaps.clear()
+    labelmaps._voxelised.clear()
 
 
 def stages():

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import vtk
 
-from liverplan import distance, layouts, plan_resection, volumetry
+from liverplan import distance, labelmaps, layouts, plan_resection, volumetry
 from liverplan import plan as plan_module
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -82,7 +82,7 @@ def baseline_evaluate(plan, case) -> dict:
 
     sphere = plan_module._extension_sphere(plan.p_internal, plan.p_external, parameters)
     mesh = run("mesh", plan_module._surface_mesh, plan.surface, parameters, sphere, plan.p_internal, plan.contour_points)
-    label = run("labelmap", volumetry.case_labelmap, case, parameters.spacing_mm)
+    label = run("labelmap", labelmaps.case_labelmap, case, parameters.spacing_mm)
     volumes = run("volumetry", volumetry.resection_volumes, label, mesh, tumours=case.tumours)
     inside = run("clip to liver", margins.in_liver_part, mesh, case.liver)
     found = run("margins", margins.safety_margins, inside, case.tumours, threshold_mm=parameters.margin_threshold_mm)
@@ -197,7 +197,7 @@ def summary(repeat: int = 7) -> list[str]:
         today.append(statistics.median(now))
         baseline.append(statistics.median(then))
         distance._closed_surfaces.clear()  # one large liver at a time in memory
-        volumetry._labelmaps.clear()
+        labelmaps._labelmaps.clear()
     lines.append(f"re-evaluation vs liver triangles (median of {SCALING_REPEAT}, ms): " + "; ".join(
         f"{n:,}: {t:.0f} (baseline {b:.0f})" for n, t, b in zip(counts, today, baseline)
     ))

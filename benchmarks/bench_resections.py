@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "LiverResectionPlan
 
 from bench_volumetry import BASELINE_COMMIT, SEMI_AXES, SIZE, SPACING, baseline_volumetry, plane_patch  # noqa: E402
 
-from liverplan import volumetry  # noqa: E402
+from liverplan import labelmaps, multivolumetry, volumetry  # noqa: E402
 
 DIRECTIONS = np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1)], dtype=np.float64)
 TUMOUR_RADIUS = 8.0
@@ -73,7 +73,7 @@ def _scan_all(image, planes):
     from liverplan.kernels.barrier import as_triangle_mesh, occupied_blocks, surface_crossings, to_index
 
     array = sitk.GetArrayViewFromImage(image)
-    box = volumetry._liver_box(array, 1)
+    box = labelmaps._liver_box(array, 1)
     crop = np.array(array[box])
     offset = np.array([b.start for b in box[::-1]])
     size = np.array(crop.shape[::-1])
@@ -96,8 +96,8 @@ def stages():
     five = [[i] for i in range(5)]
     return [
         ("resections: resection_volumes 512x512x300, 1 plane", lambda: volumetry.resection_volumes(image, planes[0], seeds=seed)),
-        ("resections: multi_resection_volumes, 1 plane", lambda: volumetry.multi_resection_volumes(image, planes[:1], targets=[[0]])),
-        ("resections: multi_resection_volumes, 5 planes", lambda: volumetry.multi_resection_volumes(image, planes, targets=five)),
+        ("resections: multi_resection_volumes, 1 plane", lambda: multivolumetry.multi_resection_volumes(image, planes[:1], targets=[[0]])),
+        ("resections: multi_resection_volumes, 5 planes", lambda: multivolumetry.multi_resection_volumes(image, planes, targets=five)),
         ("resections: scan conversion of the 5 planes alone", _scan_all(image, planes)),
         (
             f"resections: baseline ({BASELINE_COMMIT}) resection_volumes, 1 plane",

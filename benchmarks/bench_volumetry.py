@@ -32,7 +32,7 @@ import SimpleITK as sitk
 import vtk
 from vtk.util import numpy_support
 
-from liverplan import layouts, margins, phantom, volumetry
+from liverplan import labelmaps, layouts, margins, phantom, volumetry
 from liverplan.kernels.geometry import points_of, polydata_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -288,7 +288,7 @@ def real_case(repeat: int = 7) -> None:
     baseline = baseline_volumetry()
     case = layouts.read_case(case_dir)
     plan = plan_resection(case)
-    label = volumetry.case_labelmap(case, plan.parameters.spacing_mm)
+    label = labelmaps.case_labelmap(case, plan.parameters.spacing_mm)
     mesh = plan.surface_mesh
     ours = volumetry.resection_volumes(label, mesh, tumours=case.tumours)
     before = baseline.resection_volumes(label, mesh, tumours=case.tumours)

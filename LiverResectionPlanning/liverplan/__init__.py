@@ -46,7 +46,10 @@ _SUBMODULES = {
     **{name: f"cases.{name}" for name in ("case", "casefiles", "io", "layouts", "names", "phantom")},
     **{
         name: f"stages.{name}"
-        for name in ("contour", "extension", "filling", "margins", "preview", "sphere_search", "surface", "volumetry")
+        for name in (
+            "contour", "extension", "filling", "labelmaps", "margins", "multivolumetry", "preview", "sphere_search",
+            "surface", "volumetry",
+        )
     },
     **{name: f"planning.{name}" for name in ("plan", "planfile", "planner", "proposal", "resections", "segments")},
     **{name: f"outputs.{name}" for name in ("folders", "opengl", "render", "report", "resectogram")},

@@ -8,7 +8,7 @@ import pytest
 from liverplan import phantom, plan_resection
 from liverplan.kernels.distance import ClosedSurface, closed_surface, exact_signed, signed_near
 from liverplan.kernels.geometry import points_of, triangles_of
-from liverplan.stages.volumetry import case_labelmap
+from liverplan.stages.labelmaps import case_labelmap
 
 
 @pytest.fixture(scope="module")
@@ -64,17 +64,17 @@ def test_case_labelmap_is_the_case_labelmap_voxelised_once(demo):
 
 
 def test_tumour_voxels_are_reused_until_the_tumour_changes(demo):
-    from liverplan import volumetry
+    from liverplan import labelmaps, volumetry
 
     case, plan = demo
     label = case_labelmap(case, 1.0)
     first = volumetry.resection_volumes(label, plan.surface_mesh, tumours=case.tumours)
-    cached = dict(volumetry._voxelised)
+    cached = dict(labelmaps._voxelised)
     again = volumetry.resection_volumes(label, plan.surface_mesh, tumours=case.tumours)
-    assert all(volumetry._voxelised[key][1] is entry[1] for key, entry in cached.items())
+    assert all(labelmaps._voxelised[key][1] is entry[1] for key, entry in cached.items())
     case.tumours[0].Modified()
     changed = volumetry.resection_volumes(label, plan.surface_mesh, tumours=case.tumours)
-    assert len(set(volumetry._voxelised) - set(cached)) == 1
+    assert len(set(labelmaps._voxelised) - set(cached)) == 1
     for other in (again, changed):
         assert (other.resected_voxels, other.remnant_voxels, other.tumour_ml) == (
             first.resected_voxels,
@@ -149,11 +149,11 @@ def _numbers(plan):
 
 
 def _empty_caches():
-    from liverplan import distance, preview, volumetry
+    from liverplan import distance, labelmaps, preview
 
     distance._closed_surfaces.clear()
-    volumetry._labelmaps.clear()
-    volumetry._voxelised.clear()
+    labelmaps._labelmaps.clear()
+    labelmaps._voxelised.clear()
     preview._fields.clear()
 
 

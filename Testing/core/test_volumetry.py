@@ -16,9 +16,10 @@ from scipy import ndimage
 
 from liverplan import phantom
 from liverplan.errors import InputError, InvalidPlanError, ResectionLeakError
+from liverplan.kernels.barrier import barrier_mask
 from liverplan.kernels.geometry import index_to_physical, polydata_from_arrays
 from liverplan.stages.margins import signed_distances
-from liverplan.stages.volumetry import barrier_mask, resection_volumes
+from liverplan.stages.volumetry import resection_volumes
 
 SEMI_AXES = np.array([60.0, 45.0, 40.0])
 TUMOUR = ((25.0, -10.0, 5.0), 10.0)
@@ -393,16 +394,16 @@ def test_real_case_planar_cut_near_the_tumour(case_a):
 def test_the_case_labelmap_box_is_found_once_and_gives_the_same_voxels(case_a):
     # The label image case_labelmap shares keeps its liver box; oracle: the same call on
     # an unshared copy of the image (its box found by a scan of the whole array).
-    from liverplan import volumetry
+    from liverplan import labelmaps
 
-    label = volumetry.case_labelmap(case_a, 1.0)
+    label = labelmaps.case_labelmap(case_a, 1.0)
     copy = sitk.Image(label)
     surface = plane_patch((2.0, -175.0, -303.0), (1, 0, 0), 160.0, 161)
     shared = resection_volumes(label, surface, tumours=case_a.tumours)
-    assert volumetry._shared_labels[id(label)][1][1] == volumetry._liver_box(sitk.GetArrayViewFromImage(label), 1)
+    assert labelmaps._shared_labels[id(label)][1][1] == labelmaps._liver_box(sitk.GetArrayViewFromImage(label), 1)
     again = resection_volumes(label, surface, tumours=case_a.tumours)
     alone = resection_volumes(copy, surface, tumours=case_a.tumours)
-    assert id(copy) not in volumetry._shared_labels
+    assert id(copy) not in labelmaps._shared_labels
     for result in (again, alone):
         assert (result.resected_voxels, result.remnant_voxels, result.barrier_voxels) == (
             shared.resected_voxels, shared.remnant_voxels, shared.barrier_voxels

@@ -196,7 +196,7 @@ def _walk_off_barrier(start, coordinate, grid, axis, step, barrier, hit_keys):
     """From ``start``, step along ``axis`` (at most twice) while on barrier voxels, never
     through a segment the surface touches. Returns the voxel reached and a validity mask.
 
-    The labelling of several resections (:func:`liverplan.stages.volumetry.multi_resection_volumes`)
+    The labelling of several resections (:func:`liverplan.stages.multivolumetry.multi_resection_volumes`)
     joins the components on both sides of each surface crossing with it."""
     current, valid = start.copy(), np.ones(len(start), bool)
     for _ in range(2):

@@ -242,7 +242,7 @@ class ResectionPlan:
 
     @property
     def several(self) -> bool:
-        """True when the plan is evaluated with :func:`~liverplan.stages.volumetry.multi_resection_volumes`:
+        """True when the plan is evaluated with :func:`~liverplan.stages.multivolumetry.multi_resection_volumes`:
         several resections, or one meant for some of the tumours only."""
         return bool(self.further_resections) or self.resection_tumours is not None
 
@@ -464,11 +464,12 @@ def _evaluate(
     surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None, pole=None, contour=None
 ) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
+    from ..stages import labelmaps
     from ..stages import margins as margin_stage
     from ..stages import volumetry as volumetry_stage
 
     mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
-    label = timer.run("labelmap", 0.1, volumetry_stage.case_labelmap, case, parameters.spacing_mm)
+    label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
     volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
     # Margins and vessel contacts both measure the part of the surface inside the liver.
     inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)

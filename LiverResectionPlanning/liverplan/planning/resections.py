@@ -5,7 +5,7 @@ A :class:`~liverplan.planning.plan.ResectionPlan` holds an ordered list of resec
 ``resections`` property); one resection is the one-element case. Each resection has its
 method, contour, fitted surface and the tumours it is meant to remove; the volumetry
 labels the liver once with every surface as a barrier
-(:func:`liverplan.stages.volumetry.multi_resection_volumes`), and each tumour's margin is
+(:func:`liverplan.stages.multivolumetry.multi_resection_volumes`), and each tumour's margin is
 measured to the resection that removes it, with every other surface checked against it.
 
 Resection specifications (command line ``--resection``, plan-spec JSON files, the
@@ -292,12 +292,12 @@ def evaluate_resections(resections, meshes, case, label, parameters, timer) -> d
     ``tumour_resections``, ``meshes`` (with the margin map).
     """
     from ..stages import margins as margin_stage
-    from ..stages import volumetry as volumetry_stage
+    from ..stages.multivolumetry import multi_resection_volumes
 
     count = len(case.tumours)
     targets = [r.tumours if r.tumours is not None else tuple(range(count)) for r in resections]
     volumetry = timer.run(
-        "volumetry", 0.2, volumetry_stage.multi_resection_volumes, label, meshes, targets=targets, tumours=case.tumours
+        "volumetry", 0.2, multi_resection_volumes, label, meshes, targets=targets, tumours=case.tumours
     )
     threshold = parameters.margin_threshold_mm
     inside = [timer.run("clip to liver", 0.03 / len(meshes), margin_stage.in_liver_part, m, case.liver) for m in meshes]
@@ -406,7 +406,7 @@ def plan_several(case, specs, *, plan_one, automatic, common: dict, progress=Non
     Plan-wide parameters (``spacing_mm``, ``margin_threshold_mm``) cannot differ per
     resection.
     """
-    from ..stages.volumetry import MAX_RESECTIONS
+    from ..stages.multivolumetry import MAX_RESECTIONS
 
     specs = list(specs)
     if not 1 <= len(specs) <= MAX_RESECTIONS:
