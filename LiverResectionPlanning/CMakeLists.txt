@@ -39,6 +39,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/kernels/efa.py
   liverplan/kernels/geometry.py
   liverplan/kernels/grids.py
+  liverplan/kernels/sides.py
   liverplan/kernels/validation.py
   liverplan/outputs/__init__.py
   liverplan/outputs/folders.py
@@ -57,7 +58,9 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/stages/contour.py
   liverplan/stages/extension.py
   liverplan/stages/filling.py
+  liverplan/stages/labelmaps.py
   liverplan/stages/margins.py
+  liverplan/stages/multivolumetry.py
   liverplan/stages/preview.py
   liverplan/stages/sphere_search.py
   liverplan/stages/surface.py

@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from baselines import package_at  # noqa: E402
 
-from liverplan import layouts, margins, phantom, volumetry  # noqa: E402
+from liverplan import labelmaps, layouts, margins, phantom, volumetry  # noqa: E402
 from liverplan.kernels.geometry import points_of, polydata_from_arrays  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -276,7 +276,7 @@ def real_case(repeat: int = 7) -> None:
     baseline = baseline_volumetry()
     case = layouts.read_case(case_dir)
     plan = plan_resection(case)
-    label = volumetry.case_labelmap(case, plan.parameters.spacing_mm)
+    label = labelmaps.case_labelmap(case, plan.parameters.spacing_mm)
     mesh = plan.surface_mesh
     ours = volumetry.resection_volumes(label, mesh, tumours=case.tumours)
     before = baseline.resection_volumes(label, mesh, tumours=case.tumours)
