@@ -10,7 +10,7 @@ the command with a clock around each (:data:`_STAGES_SCRIPT`).
 
 A baseline tree (``--baseline DIR``: a ``LiverResectionPlanning`` folder, e.g. from
 ``git archive d007f09 LiverResectionPlanning | tar -x -C DIR``) runs the same way in the
-same session, so that ratios compare code, not machine load::
+same run, interleaved, so that ratios compare code, not machine load::
 
     python benchmarks/bench_cli.py --baseline /tmp/base/LiverResectionPlanning --repeat 3
 

@@ -3,7 +3,7 @@
 The baseline is ``liverplan.kernels.distance`` and ``liverplan.stages.margins`` as of BASELINE_COMMIT
 (before the per-cell bounds), read from git and imported under other names, with
 ``plan._evaluate`` of that commit re-stated in :func:`baseline_evaluate`; the mesh and
-volumetry are today's in both (volumetry is another branch's work), so the two differ only
+volumetry are today's in both (volumetry has its own benchmark), so the two differ only
 in the clip to the liver, the margins, the margin map and the vessel contacts. Both run in
 the same process on the same edited plan with warm caches (the closed surfaces of the case,
 its labelmap), as a drag re-evaluates.

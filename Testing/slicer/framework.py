@@ -29,7 +29,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 MODULE_FILE = ROOT / "LiverResectionPlanning" / "LiverResectionPlanning.py"
-# ``../shared`` beside the repository (as CI has it); a worktree one folder further down
+# ``../shared`` beside the repository (as CI has it); a checkout one folder further down
 # finds it beside its parent folder.
 SHARED = next(
     (folder / "shared" / "slicer-python" for folder in ROOT.parents if (folder / "shared" / "slicer-python").is_dir()),
