@@ -46,7 +46,10 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/outputs/opengl.py
   liverplan/outputs/render.py
   liverplan/outputs/report.py
+  liverplan/outputs/report_geometry.py
+  liverplan/outputs/report_tables.py
   liverplan/outputs/resectogram.py
+  liverplan/outputs/resectogram_drawing.py
   liverplan/planning/__init__.py
   liverplan/planning/plan.py
   liverplan/planning/planfile.py

@@ -52,7 +52,13 @@ _SUBMODULES = {
         )
     },
     **{name: f"planning.{name}" for name in ("plan", "planfile", "planner", "proposal", "resections", "segments")},
-    **{name: f"outputs.{name}" for name in ("folders", "opengl", "render", "report", "resectogram")},
+    **{
+        name: f"outputs.{name}"
+        for name in (
+            "folders", "opengl", "render", "report", "report_geometry", "report_tables", "resectogram",
+            "resectogram_drawing",
+        )
+    },
     **{name: f"cohort.{name}" for name in ("batch", "stattests", "study")},
 }
 # Names re-exported from submodules, resolved lazily: {public name: module}.

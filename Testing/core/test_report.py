@@ -16,7 +16,16 @@ from matplotlib import colors as mcolors
 from matplotlib import image as mimage
 from vtk.util import numpy_support
 
-from liverplan import InputError, LiverPlanError, ResectionPlan, phantom, plan_resection, render, report
+from liverplan import (
+    InputError,
+    LiverPlanError,
+    ResectionPlan,
+    phantom,
+    plan_resection,
+    render,
+    report,
+    report_tables,
+)
 
 VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr", "rect", "line"}
 
@@ -213,7 +222,7 @@ def test_cut_through_tumour_is_flagged_in_red(plan, case, tmp_path):
 
 def test_remnant_bar_against_the_clinical_thresholds():
     for percent in (12.5, 25.0, 35.0, 64.0, 100.0, 0.0, -3.0, 130.0):
-        svg = ElementTree.fromstring(report.remnant_bar_svg(percent, width=520))
+        svg = ElementTree.fromstring(report_tables.remnant_bar_svg(percent, width=520))
         rects = svg.findall("rect")
         bar = next(r for r in rects if r.get("class") == "remnant-bar")
         zones = [r for r in rects if r.get("class") is None]
@@ -223,7 +232,7 @@ def test_remnant_bar_against_the_clinical_thresholds():
         assert float(bar.get("width")) == pytest.approx(span * min(max(percent, 0), 100) / 100, abs=0.11)
         ticks = [float(line.get("x1")) for line in svg.findall("line") if line.get("stroke-dasharray")]
         assert ticks == pytest.approx(
-            [left + span * t / 100 for t in report.REMNANT_THRESHOLDS_PERCENT], abs=0.11
+            [left + span * t / 100 for t in report_tables.REMNANT_THRESHOLDS_PERCENT], abs=0.11
         )
         labels = [t.text for t in svg.findall("text")]
         assert {"20 %", "30 %", "40 %"} <= set(labels) and f"remnant {percent:.1f} %" in labels

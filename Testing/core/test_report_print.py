@@ -12,7 +12,16 @@ import subprocess
 import numpy as np
 import pytest
 
-from liverplan import InputError, opengl, phantom, plan_resection, render, report
+from liverplan import (
+    InputError,
+    opengl,
+    phantom,
+    plan_resection,
+    render,
+    report,
+    report_geometry,
+    report_tables,
+)
 from liverplan.kernels.geometry import points_of
 
 from .test_report import parse
@@ -53,7 +62,7 @@ def test_margin_loss_warning_follows_the_sphere_design(plan, case, page_text):
         float(np.linalg.norm(points_of(t) - plan.p_external, axis=1).max()) for t in case.tumours
     )
     kept = min(m.min_mm for m in plan.margins)
-    assert ('id="margin-loss"' in page_text) == (kept < designed - report.MARGIN_LOSS_TOLERANCE_MM)
+    assert ('id="margin-loss"' in page_text) == (kept < designed - report_geometry.MARGIN_LOSS_TOLERANCE_MM)
     # A sphere designed for far more than the surface keeps always warns.
     deeper = plan.p_external + 1.5 * (plan.p_internal - plan.p_external)
     claimed = dataclasses.replace(plan, p_internal=deeper)
@@ -75,13 +84,13 @@ def test_trade_off_table_appears_only_when_the_plan_carries_one(plan):
     if plan.proposal is not None:
         first = plan.proposal.trade_off[0]["predicted_resected_ml"]
         assert float(parse(text).cells["resections.0.proposal.trade_off.0.predicted_resected_ml"][0]) == first
-    assert report._trade_off_table(None, 0) == ""
+    assert report_tables._trade_off_table(None, 0) == ""
     proposal = {"target_margin_mm": 8.0, "margin_mm": 8.4, "resected_ml": 44.0, "trade_off": [
         {"margin_mm": 1.0, "predicted_resected_ml": 20.5, "radius_mm": 20.0},
         {"margin_mm": 5.0, "predicted_resected_ml": 31.0, "radius_mm": 24.0},
         {"margin_mm": 10.0, "predicted_resected_ml": 41.0, "radius_mm": 29.0},
     ]}
-    page = parse(report._trade_off_table(proposal, 0))
+    page = parse(report_tables._trade_off_table(proposal, 0))
     assert float(page.cells["resections.0.proposal.trade_off.2.predicted_resected_ml"][0]) == 41.0
     assert "8 mm (target)" in " ".join(page.text)  # a target not among 1, 5, 10 mm gets its own row
 

@@ -131,7 +131,7 @@ def test_the_vessel_crossing_is_marked_where_the_vessel_meets_the_plane(rg):
     np.testing.assert_allclose(plane_point(*crossing.uv)[:2], HEPATIC_AXIS_XY, atol=0.3)
     assert crossing.calibre_mm == pytest.approx(8.0, abs=0.2)
     # The axis (-4 mm) between samples 1.7 mm apart: bilinear values are shallower there.
-    assert lp.resectogram.sample(rg.hepatic_mm, [crossing.uv[0]], [crossing.uv[1]])[0] < -2.0
+    assert lp.resectogram_drawing.sample(rg.hepatic_mm, [crossing.uv[0]], [crossing.uv[1]])[0] < -2.0
 
 
 def test_image_colours_follow_the_margin_steps(rg):
@@ -206,8 +206,8 @@ def test_real_case_marks_the_vessel_contacts_of_the_plan(real_plan, real_rg, cas
         if crossing.on_skirt:
             continue
         u, v = [crossing.uv[0]], [crossing.uv[1]]
-        assert lp.resectogram.sample(real_rg.vessel_mm[crossing.vessel], u, v)[0] < 0.5
-        assert lp.resectogram.sample(real_rg.liver_mm, u, v)[0] < 0.5
+        assert lp.resectogram_drawing.sample(real_rg.vessel_mm[crossing.vessel], u, v)[0] < 0.5
+        assert lp.resectogram_drawing.sample(real_rg.liver_mm, u, v)[0] < 0.5
     # And every sizeable in-liver region inside a vessel on the map holds a crossing.
     cell_u, cell_v = real_rg.u[1], real_rg.v[1]
     for name, values in real_rg.vessel_mm.items():
