@@ -51,6 +51,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/planning/plan.py
   liverplan/planning/planfile.py
   liverplan/planning/planner.py
+  liverplan/planning/planreader.py
   liverplan/planning/proposal.py
   liverplan/planning/resections.py
   liverplan/planning/segments.py

@@ -51,7 +51,7 @@ _SUBMODULES = {
             "surface", "volumetry",
         )
     },
-    **{name: f"planning.{name}" for name in ("plan", "planfile", "planner", "proposal", "resections", "segments")},
+    **{name: f"planning.{name}" for name in ("plan", "planfile", "planner", "planreader", "proposal", "resections", "segments")},
     **{name: f"outputs.{name}" for name in ("folders", "opengl", "render", "report", "resectogram")},
     **{name: f"cohort.{name}" for name in ("batch", "stattests", "study")},
 }

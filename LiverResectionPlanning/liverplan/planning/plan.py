@@ -5,7 +5,8 @@ Stages (METHOD.md 1-6): contour -> EFA -> filling -> fit -> mesh -> volumetry ->
 surgeon edits its control net: :meth:`ResectionPlan.with_control_point`, then
 :meth:`ResectionPlan.reevaluate` re-runs mesh, volumetry and margins without re-fitting),
 the results, warnings and per-stage timings. The JSON file format is in
-``docs/plan-format.md`` (:mod:`liverplan.planning.planfile` reads and writes it).
+``docs/plan-format.md`` (:mod:`liverplan.planning.planfile` writes it,
+:mod:`liverplan.planning.planreader` reads it).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import vtk
 from .. import __version__
 from ..cases.case import Case
 from ..errors import InputError, InvalidPlanError, TumourCutError
-from . import planfile
+from . import planfile, planreader
 from .resections import Resection, evaluate_several, plan_from_document
 
 __all__ = ["PlanParameters", "ResectionPlan", "Resection", "plan_placed", "Progress", "designed_margin_warnings"]
@@ -134,7 +135,7 @@ class PlanParameters:
         unknown = set(data) - known
         if unknown:
             raise InputError(f"unknown plan parameters: {', '.join(sorted(map(str, unknown))[:10])}")
-        values = {key: planfile.parameter_value(key, value, cls.__dataclass_fields__[key].type) for key, value in data.items()}
+        values = {key: planreader.parameter_value(key, value, cls.__dataclass_fields__[key].type) for key, value in data.items()}
         try:
             return cls(**values)
         except (TypeError, ValueError, OverflowError) as exc:
@@ -371,11 +372,11 @@ class ResectionPlan:
     @classmethod
     def from_json(cls, path) -> ResectionPlan:
         """Read and validate a plan file (schema 1 or 2); :class:`InputError` names the field."""
-        return plan_from_document(planfile.read_plan_document(path), plan_class=cls, parameters_class=PlanParameters)
+        return plan_from_document(planreader.read_plan_document(path), plan_class=cls, parameters_class=PlanParameters)
 
     @classmethod
     def from_json_string(cls, text: str, *, source: str = "plan") -> ResectionPlan:
-        document = planfile.plan_document_from_json_string(text, source=source)
+        document = planreader.plan_document_from_json_string(text, source=source)
         return plan_from_document(document, plan_class=cls, parameters_class=PlanParameters)
 
 

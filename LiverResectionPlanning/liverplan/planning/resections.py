@@ -197,7 +197,7 @@ def parse_resection(text: str, *, read_curve=None) -> dict[str, Any]:
 
 def read_plan_spec(path) -> list[dict[str, Any]]:
     """The resections of a plan-spec JSON file: ``{"resections": [spec, ...]}`` (docs/plan-format.md)."""
-    from .planfile import load_json_text
+    from .planreader import load_json_text
 
     path = Path(path)
     if not path.is_file():
@@ -451,7 +451,7 @@ def plan_several(case, specs, *, plan_one, automatic, common: dict, progress=Non
 
 
 def plan_from_document(document: dict, *, plan_class, parameters_class):
-    """A plan (``plan_class``: ResectionPlan) from :mod:`liverplan.planning.planfile`'s validated document."""
+    """A plan (``plan_class``: ResectionPlan) from :mod:`liverplan.planning.planreader`'s validated document."""
     source = document["source"]
     resections = []
     for number, item in enumerate(document["resections"]):
