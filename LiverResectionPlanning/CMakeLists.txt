@@ -31,6 +31,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/cohort/batch.py
   liverplan/cohort/stattests.py
   liverplan/cohort/study.py
+  liverplan/commands.py
   liverplan/errors.py
   liverplan/kernels/__init__.py
   liverplan/kernels/barrier.py

@@ -35,19 +35,24 @@ TREE = HERE.parent / "LiverResectionPlanning"
 LABEL_SHAPE = (512, 512, 300)  # x, y, z voxels
 LABEL_SPACING_MM = (0.75, 0.75, 1.0)
 
-# The steps of ``liverplan plan CASE --out DIR`` (cli._run_plan), each timed; printed as JSON.
+# The steps of ``liverplan plan CASE --out DIR`` (commands._run_plan), each timed; printed as JSON.
+# A baseline tree older than liverplan.commands has the same functions in liverplan.cli.
 _STAGES_SCRIPT = r"""
 import json, sys, time
 start = time.perf_counter()
 import liverplan.cli as cli
+try:
+    import liverplan.commands as commands
+except ImportError:
+    commands = cli
 times = {"imports": time.perf_counter() - start}
 args = cli.build_parser().parse_args(["plan", sys.argv[1], "--out", sys.argv[2], "--quiet", "--force"])
 clock = time.perf_counter()
-case = cli._load_case(args)
+case = commands._load_case(args)
 times["read case"] = time.perf_counter() - clock
 from liverplan import plan_resection  # the package's name in every tree compared
 clock = time.perf_counter()
-plan = plan_resection(case, **cli._with_resections(args, cli._plan_keywords(args)))
+plan = plan_resection(case, **commands._with_resections(args, commands._plan_keywords(args)))
 times["plan"] = time.perf_counter() - clock
 times["plan stages"] = {k: v for k, v in plan.timings.items()}
 from liverplan import report
@@ -60,7 +65,7 @@ def timed_report(*a, **k):
         times["report"] = time.perf_counter() - clock
 report.write_report = timed_report
 clock = time.perf_counter()
-cli._finish(plan, case, args, report=True, render=True)
+commands._finish(plan, case, args, report=True, render=True)
 times["outputs"] = time.perf_counter() - clock - times.get("report", 0.0)
 times["total in process"] = time.perf_counter() - start
 print("STAGES " + json.dumps(times))

@@ -9,7 +9,8 @@ The package is grouped by layer; a layer imports only the layers above it in thi
     planning    plans: one or several resections, proposals, plan files, anatomical plans
     outputs     reports, renders, resectograms, atomic output folders
     cohort      batch planning and cohort statistics
-    cli         the ``liverplan`` command line
+    commands    what each command of the ``liverplan`` command line does
+    cli         the ``liverplan`` command line: its parser and entry
 
 Every module is also reachable by its own name, imported on first use, so
 ``import liverplan`` stays fast::
@@ -42,6 +43,7 @@ LAYERS = ("kernels", "cases", "stages", "planning", "outputs", "cohort")
 _SUBMODULES = {
     "errors": "errors",
     "cli": "cli",
+    "commands": "commands",
     **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "efa", "geometry", "grids", "sides", "validation")},
     **{name: f"cases.{name}" for name in ("case", "casefiles", "io", "layouts", "names", "phantom")},
     **{

@@ -205,7 +205,8 @@ def test_report_says_a_margin_loss_once():
 @pytest.mark.slow
 def test_command_line_plans_separated_tumours_with_one_resection_each(pair, tmp_path, capsys):
     from liverplan import io
-    from liverplan.cli import EXIT_OK, main
+    from liverplan.cli import main
+    from liverplan.commands import EXIT_OK
 
     case, _ = pair
     folder = tmp_path / "case"

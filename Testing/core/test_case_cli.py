@@ -10,8 +10,9 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import io, phantom
-from liverplan.cli import EXIT_INPUT, EXIT_OK, main
+from liverplan.cli import main
 from liverplan.cohort.batch import BRANCHES_FILE, STATUS_FILE, run_batch
+from liverplan.commands import EXIT_INPUT, EXIT_OK
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,8 @@ import SimpleITK as sitk
 import vtk
 
 from liverplan import geometry, io
-from liverplan.cli import EXIT_INPUT, EXIT_INVALID_PLAN, EXIT_OK, EXIT_USAGE, main
+from liverplan.cli import main
+from liverplan.commands import EXIT_INPUT, EXIT_INVALID_PLAN, EXIT_OK, EXIT_USAGE
 
 ROOT = Path(__file__).resolve().parents[2]
 

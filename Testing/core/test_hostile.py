@@ -21,7 +21,7 @@ import pytest
 import SimpleITK as sitk
 
 from liverplan import geometry, io, phantom
-from liverplan.cli import EXIT_INPUT, EXIT_OK
+from liverplan.commands import EXIT_INPUT, EXIT_OK
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The issue's reference points on liver-case-a.

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from liverplan.cli import EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from liverplan.commands import EXIT_INPUT, EXIT_OK, EXIT_USAGE
 
 from .test_hostile import (
     FAST,
@@ -153,7 +153,7 @@ def test_a_plan_the_volumetry_finds_invalid_is_never_written(tmp_path):
     from dataclasses import replace
 
     from liverplan import phantom
-    from liverplan.cli import _finish
+    from liverplan.commands import _finish
     from liverplan.errors import TumourCutError
     from liverplan.planning.planner import plan_resection
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import liverplan
 
 PACKAGE = Path(liverplan.__file__).resolve().parent
-# errors first, the command line last; the facade (liverplan/__init__.py) is exempt.
-ORDER = ("errors", *liverplan.LAYERS, "cli")
+# errors first, the commands, then the command line last; the facade (liverplan/__init__.py) is exempt.
+ORDER = ("errors", *liverplan.LAYERS, "commands", "cli")
 
 
 def modules() -> dict[str, Path]:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from liverplan import InputError, ResectionPlan, io, phantom, plan_resection
-from liverplan.cli import EXIT_INPUT, EXIT_INVALID_PLAN, EXIT_OK
+from liverplan.commands import EXIT_INPUT, EXIT_INVALID_PLAN, EXIT_OK
 from liverplan.planning.planfile import SCHEMA_VERSION
 
 ROOT = Path(__file__).resolve().parents[2]

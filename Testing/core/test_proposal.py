@@ -239,7 +239,8 @@ def _write_case(folder, semi_axes, tumour):
 def test_command_line_placement_auto_and_paper(tmp_path, capsys):
     import json
 
-    from liverplan.cli import EXIT_OK, main
+    from liverplan.cli import main
+    from liverplan.commands import EXIT_OK
 
     folder = _write_case(tmp_path / "case", (50, 40, 35), ((10.0, -5.0, 24.0), 5.0))
     common = ["--no-report", "--quiet", "--spacing", "1.5", "--resolution", "80,80", "--json"]
@@ -255,7 +256,8 @@ def test_command_line_placement_auto_and_paper(tmp_path, capsys):
 
 
 def test_command_line_no_psr_exits_4(tmp_path, capsys):
-    from liverplan.cli import EXIT_INVALID_PLAN, main
+    from liverplan.cli import main
+    from liverplan.commands import EXIT_INVALID_PLAN
 
     folder = _write_case(tmp_path / "case", (40, 35, 30), ((0.0, 0.0, 0.0), 29.5))
     code = main(["plan", str(folder), "--out", str(tmp_path / "p"), "--no-report", "--quiet", "--spacing", "1.5",
