@@ -52,6 +52,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/outputs/resectogram.py
   liverplan/outputs/resectogram_drawing.py
   liverplan/planning/__init__.py
+  liverplan/planning/pipeline.py
   liverplan/planning/plan.py
   liverplan/planning/planfile.py
   liverplan/planning/planner.py

@@ -25,8 +25,7 @@ from pathlib import Path
 import numpy as np
 import vtk
 
-from liverplan import distance, labelmaps, layouts, plan_resection, volumetry
-from liverplan import plan as plan_module
+from liverplan import distance, labelmaps, layouts, pipeline, plan_resection, volumetry
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baselines import package_at  # noqa: E402
@@ -56,8 +55,8 @@ def baseline_evaluate(plan, case) -> dict:
         timings[name] = time.perf_counter() - start
         return result
 
-    sphere = plan_module._extension_sphere(plan.p_internal, plan.p_external, parameters)
-    mesh = run("mesh", plan_module._surface_mesh, plan.surface, parameters, sphere, plan.p_internal, plan.contour_points)
+    sphere = pipeline._extension_sphere(plan.p_internal, plan.p_external, parameters)
+    mesh = run("mesh", pipeline._surface_mesh, plan.surface, parameters, sphere, plan.p_internal, plan.contour_points)
     label = run("labelmap", labelmaps.case_labelmap, case, parameters.spacing_mm)
     volumes = run("volumetry", volumetry.resection_volumes, label, mesh, tumours=case.tumours)
     inside = run("clip to liver", margins.in_liver_part, mesh, case.liver)

@@ -55,7 +55,7 @@ _SUBMODULES = {
     },
     **{
         name: f"planning.{name}"
-        for name in ("plan", "planfile", "planner", "planreader", "proposal", "resections", "segments")
+        for name in ("pipeline", "plan", "planfile", "planner", "planreader", "proposal", "resections", "segments")
     },
     **{
         name: f"outputs.{name}"

@@ -380,7 +380,7 @@ def planar_plan(case, offset_mm: float):
     liver surface, clipped to the liver; no volumetry (as for a plan loaded from a file)."""
     from liverplan import margins, surface
     from liverplan.kernels.geometry import centre_of_mass, points_of
-    from liverplan.planning.plan import PlanParameters
+    from liverplan.planning.pipeline import PlanParameters
 
     tumour = points_of(case.tumours[0])
     centre = centre_of_mass(case.tumours[0])

@@ -14,7 +14,8 @@ from scipy import ndimage
 import liverplan as lp
 from liverplan import Case, InputError, phantom
 from liverplan.kernels.distance import ClosedSurface, exact_signed
-from liverplan.planning.plan import PlanParameters, ResectionPlan
+from liverplan.planning.pipeline import PlanParameters
+from liverplan.planning.plan import ResectionPlan
 from liverplan.stages.surface import BezierSurface
 
 SEMI_AXES = np.array([90.0, 70.0, 60.0])

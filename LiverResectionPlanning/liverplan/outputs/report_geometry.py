@@ -31,7 +31,7 @@ def _fit_error(plan, surface) -> dict | None:
     """
     import numpy as np
 
-    from ..planning.plan import _fit_surface
+    from ..planning.pipeline import _fit_surface
     from ..stages.filling import Sphere, fill_contour
 
     if getattr(surface, "fit_max_mm", None) is None or plan.contour_points is None:

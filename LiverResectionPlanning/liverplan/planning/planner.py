@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 from ..cases.case import Case
 from ..errors import InputError, InvalidPlanError
-from .plan import PlanParameters, Progress, ResectionPlan, _evaluate_resections, plan_placed
+from .pipeline import PlanParameters, Progress
+from .plan import ResectionPlan, _evaluate_resections, plan_placed
 from .proposal import plan_from_proposals, propose_resections
 from .resections import plan_several
 

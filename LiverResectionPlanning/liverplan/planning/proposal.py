@@ -35,13 +35,8 @@ from ..cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE, Case
 from ..errors import InputError, InvalidPlanError, LiverPlanError
 from ..stages.sphere_search import LiverField, group_search
 from ..stages.sphere_search import trade_off as trade_off_table
-from .plan import (
-    MARGIN_LOSS_PHRASE,
-    PlanParameters,
-    _evaluate_resections,
-    _fit_surface,
-    plan_placed,
-)
+from .pipeline import PlanParameters, _fit_surface
+from .plan import MARGIN_LOSS_PHRASE, _evaluate_resections, plan_placed
 from .resections import Resection
 
 __all__ = ["Proposal", "propose_resections", "plan_from_proposals", "from_proposal", "TRADE_OFF_MARGINS_MM"]

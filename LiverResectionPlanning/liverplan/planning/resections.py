@@ -15,7 +15,7 @@ Resection specifications (command line ``--resection``, plan-spec JSON files, th
     {"method": "curve", "control_points": [[x, y, z], ...], "tumours": [1, 2]}
     {"method": "auto", "tumours": [0, 1], "name": "segment 8"}
 
-plus, optionally, any :class:`~liverplan.planning.plan.PlanParameters` field for that resection
+plus, optionally, any :class:`~liverplan.planning.pipeline.PlanParameters` field for that resection
 only. In these Python dicts tumours are 0-based indices into ``case.tumours``; what people
 type and read numbers them from 1 (``--resection ...;tumours=1,2``, plan-spec JSON files,
 messages, summaries): :func:`parse_resection` and :func:`read_plan_spec` convert. This
