@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -469,31 +471,6 @@ def test_filling_never_folds_on_real_liver_contours(case_a_dir, caplog):
     assert "folded cells" not in caplog.text
 
 
-def random_cuts(case, count, seed):
-    """Spherical cuts around the paper's initial sphere (centres, radii and directions drawn
-    with a fixed seed), EFA-smoothed to 100 points: the contours of benchmarks/bench_filling.py."""
-    from liverplan import contour, efa
-    from liverplan.errors import LiverPlanError
-
-    p_internal, p_external = contour.initial_reference_points(case.liver, case.tumours)
-    direction = (p_internal - p_external) / np.linalg.norm(p_internal - p_external)
-    radius = float(np.linalg.norm(p_internal - p_external))
-    rng = np.random.default_rng(seed)
-    found = []
-    while len(found) < count:
-        tilted = direction + 0.6 * rng.normal(size=3)
-        tilted /= np.linalg.norm(tilted)
-        r = radius * rng.uniform(0.6, 1.5)
-        centre = p_internal + 15.0 * rng.normal(size=3)
-        external = centre - r * tilted
-        try:
-            loop = contour.spherical_contour(case.liver, centre, external)
-        except LiverPlanError:
-            continue
-        found.append((efa.smooth_contour(loop.points, n_points=100), Sphere(tuple(external), r)))
-    return found
-
-
 def gnomonic(points, sphere):
     """Gnomonic chart (n1, n2, 2) of grid points on a sphere, from its centre: injective on a cap."""
     offsets = points - np.asarray(sphere.center)
@@ -514,8 +491,11 @@ def test_filling_never_folds_on_random_real_cuts_and_keeps_its_guarantees(case_a
     # patches (non-convex charts, slit-like notches), so every stage of the untangling
     # runs here. Checked independently: no folded cell in a chart the filling does not
     # use, boundary on the contour, planar or spherical as the chart says.
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    import bench_filling
+
     untangled = 0
-    for smooth, sphere in random_cuts(case_a, 24, seed=1):
+    for smooth, sphere in bench_filling.real_contours(case_a)[::2]:  # (contour, its sphere), then (contour, None)
         spacing = np.linalg.norm(np.diff(smooth, axis=0), axis=1).max()
         for conform in (None, sphere):
             with caplog.at_level(logging.WARNING, logger="liverplan.stages.filling"):

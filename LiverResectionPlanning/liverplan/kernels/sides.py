@@ -18,6 +18,7 @@ import numpy as np
 from .barrier import SurfaceCrossings
 
 __all__ = [
+    "barrier_faces",
     "VoxelGrid",
     "SegmentSet",
     "hit_segments",
@@ -117,6 +118,27 @@ def neighbours(flat: np.ndarray, grid: VoxelGrid, axis: int, step: int, *, coord
     return neighbour, valid, segment_keys(lower, axis)
 
 
+def barrier_faces(barrier_flat, grid: VoxelGrid, liver, barrier, touched):
+    """The six face steps of the barrier voxels ``barrier_flat`` (sorted flat indices).
+
+    Yields, per step, ``(neighbour, in_liver, crossed, link, link_target)``: each voxel's
+    neighbour (0 where outside the grid), whether it is a liver voxel, whether the face
+    between them is touched by the surface (``touched``: keys or :class:`SegmentSet`),
+    and the links to barrier neighbours across untouched faces (positions in
+    ``barrier_flat`` of both ends). The side assignment of one surface and the labelling
+    of several resections read the same faces.
+    """
+    coords = grid.coords(barrier_flat)
+    for axis in range(3):
+        for step in (-1, 1):
+            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
+            neighbour = np.where(valid, neighbour, 0)
+            in_liver = valid & liver[neighbour]
+            crossed = is_touched(key, touched)
+            link = np.flatnonzero(in_liver & barrier[neighbour] & ~crossed)
+            yield neighbour, in_liver, crossed, link, np.searchsorted(barrier_flat, neighbour[link])
+
+
 def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys) -> tuple[np.ndarray, int]:
     """Side of each barrier voxel: True for resected.
 
@@ -134,21 +156,14 @@ def assign_sides(barrier_flat, on_surface, liver, barrier, grown, grid, hit_keys
     across_resected = np.zeros(n, bool)
     across_remnant = np.zeros(n, bool)
     links_from, links_to = [], []
-    coords = grid.coords(barrier_flat)
-    for axis in range(3):
-        for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
-            neighbour = np.where(valid, neighbour, 0)
-            in_liver = valid & liver[neighbour]
-            crossed = is_touched(key, hit_keys)
-            plain = in_liver & ~barrier[neighbour]
-            votes_resected += plain & ~crossed & grown[neighbour]
-            votes_remnant += plain & ~crossed & ~grown[neighbour]
-            across_resected |= plain & crossed & grown[neighbour]
-            across_remnant |= plain & crossed & ~grown[neighbour]
-            link = np.flatnonzero(in_liver & barrier[neighbour] & ~crossed)
-            links_from.append(link)
-            links_to.append(np.searchsorted(barrier_flat, neighbour[link]))
+    for neighbour, in_liver, crossed, link, target in barrier_faces(barrier_flat, grid, liver, barrier, hit_keys):
+        plain = in_liver & ~barrier[neighbour]
+        votes_resected += plain & ~crossed & grown[neighbour]
+        votes_remnant += plain & ~crossed & ~grown[neighbour]
+        across_resected |= plain & crossed & grown[neighbour]
+        across_remnant |= plain & crossed & ~grown[neighbour]
+        links_from.append(link)
+        links_to.append(target)
     resected = votes_resected > votes_remnant
     decided = (votes_resected + votes_remnant) > 0
     conflicts = int(np.sum((votes_resected > 0) & (votes_remnant > 0) & ~on_surface))

@@ -146,7 +146,7 @@ def multi_resection_volumes(
     from scipy.sparse.csgraph import connected_components
 
     from ..kernels.sides import _walk_off_barrier as walk_off_barrier
-    from ..kernels.sides import is_touched, neighbours
+    from ..kernels.sides import barrier_faces
 
     _check_label(liver_label, liver_value)
     surfaces = list(surfaces)
@@ -247,19 +247,12 @@ def multi_resection_volumes(
     chosen = np.zeros(len(barrier_flat), np.int64)
     votes, across = [], []
     links_from, links_to = [], []
-    coords = grid.coords(barrier_flat)
-    for axis in range(3):
-        for step in (-1, 1):
-            neighbour, valid, key = neighbours(barrier_flat, grid, axis, step, coords=coords)
-            neighbour = np.where(valid, neighbour, 0)
-            in_liver = valid & liver[neighbour]
-            crossed = is_touched(key, touched)
-            plain = in_liver & free[neighbour]
-            votes.append(np.flatnonzero(plain & ~crossed) * n_nodes + component[neighbour[plain & ~crossed]])
-            across.append(np.stack([np.flatnonzero(plain & crossed), component[neighbour[plain & crossed]]], 1))
-            link = np.flatnonzero(in_liver & barrier[neighbour] & ~crossed)
-            links_from.append(link)
-            links_to.append(np.searchsorted(barrier_flat, neighbour[link]))
+    for neighbour, in_liver, crossed, link, target in barrier_faces(barrier_flat, grid, liver, barrier, touched):
+        plain = in_liver & free[neighbour]
+        votes.append(np.flatnonzero(plain & ~crossed) * n_nodes + component[neighbour[plain & ~crossed]])
+        across.append(np.stack([np.flatnonzero(plain & crossed), component[neighbour[plain & crossed]]], 1))
+        links_from.append(link)
+        links_to.append(target)
     # Majority of the plain neighbours; a tie goes to the side of fewer resections, except
     # for voxels whose centre is on a surface (as assign_sides: ties never enlarge the remnant there).
     on_surface = np.zeros(liver.size, bool)
