@@ -116,11 +116,12 @@ def surface_crossings(
     low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, u) triangle boxes
     high = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
     spans = spans[useful]
+    summed = None if occupied is None else _summed_blocks(occupied)
     results = []
     for axis, (b, c) in enumerate(_OTHER_AXES):
         both = (1 << b) | (1 << c)
         kept = np.flatnonzero(((spans & both) == both) & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
-        columns = None if occupied is None else _block_columns(occupied, axis, b, c)
+        columns = None if occupied is None else (_block_columns(occupied, axis, b, c), summed)
         results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1, columns))
     return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
 
@@ -253,9 +254,45 @@ def _block_columns(occupied, axis, b, c):
     return counts
 
 
+def _summed_blocks(occupied):
+    """Summed-area table of the occupied blocks: (K + 1, J + 1, I + 1) int32, the count of
+    occupied blocks below each corner (a box's count is a difference of eight)."""
+    summed = np.zeros(tuple(n + 1 for n in occupied.shape), np.int32)
+    summed[1:, 1:, 1:] = occupied
+    for axis in range(3):
+        np.cumsum(summed, axis=axis, out=summed)
+    return summed
+
+
+def _occupied_in(summed, low, high):
+    """Per box of blocks (``low``, ``high``: (3, n) int block indices (i, j, k), inclusive,
+    clipped here): holds an occupied block."""
+    ends = [np.clip(low[x], 0, summed.shape[2 - x] - 1) for x in range(3)]
+    tops = [np.clip(high[x] + 1, 0, summed.shape[2 - x] - 1) for x in range(3)]
+    n_j, n_i = summed.shape[1], summed.shape[2]
+    flat = summed.ravel()
+    total = np.zeros(len(ends[0]), np.int64)
+    for corner in range(8):
+        i, j, k = (tops[x] if corner >> x & 1 else ends[x] for x in range(3))
+        sign = 1 if bin(corner).count("1") % 2 == 1 else -1
+        total += sign * flat[(k * n_j + j) * n_i + i].astype(np.int64)
+    return total > 0
+
+
+def _line_boxes(t_ids, first_b, last_b, min_a, max_a, low_c, high_c, axis, b, c):
+    """Boxes of blocks (for :func:`_occupied_in`) around lines ``first_b..last_b`` of
+    triangles ``t_ids``: their lines along c, and 2 voxels beyond their extent along a."""
+    low, high = np.empty((3, len(t_ids)), np.int64), np.empty((3, len(t_ids)), np.int64)
+    low[axis] = np.floor((min_a[t_ids] - 2.0) * (1.0 / BLOCK))
+    high[axis] = np.floor((max_a[t_ids] + 2.0) * (1.0 / BLOCK))
+    low[b], high[b] = first_b // BLOCK, last_b // BLOCK
+    low[c], high[c] = low_c[t_ids] // BLOCK, high_c[t_ids] // BLOCK
+    return low, high
+
+
 def _near_liver(columns, low_a, high_a, block_b, block_c):
-    """Per (triangle, block of lattice lines) pair: an occupied block in that column
-    within 2 voxels, along the lines, of the triangle's extent ``[low_a, high_a]``. A
+    """Per (triangle or crossing, block of lattice lines) pair: an occupied block in that
+    column within 2 voxels, along the lines, of the extent ``[low_a, high_a]``. A
     crossing there touches segments with ends within 1.5 voxels of it: the lines of the
     other pairs touch no liver segment."""
     n_a, n_c = columns.shape[0] - 1, columns.shape[2]
@@ -273,9 +310,76 @@ def _enumerate(counts):
     return item, rank
 
 
-#: A triangle spanning more lattice lines than this along an axis has its lines taken by
-#: blocks of BLOCK x BLOCK lines, those meeting no liver block dropped first.
+#: A triangle spanning more lattice lines than this along an axis has its lines taken
+#: row by row, within its projection (large triangles, a skirt's, are often slivers in
+#: projection: their boxes hold many lines they do not cover).
 _MANY_LINES = BLOCK * BLOCK
+#: Half-width (voxels) of the band around a row of lines whose part of a triangle gives
+#: the row's candidate lines, and their margin: far above the exact test's slack (at most
+#: 1e-9 of the triangle's extent) and its rounding, so no line it keeps is left out.
+_ROW_MARGIN = 1e-3
+
+
+def _row_extents(pb, pc, line_b):
+    """Per (triangle, row) item: the extent along c of the triangle's part within the band
+    ``|b - line_b| <= _ROW_MARGIN``, grown by the margin (``pb``, ``pc``: (3, items)
+    vertex coordinates). The part is a convex polygon whose extreme points lie on the
+    triangle's edges within the band: each edge's clipped stretch gives two of them."""
+    low = np.full(len(line_b), np.inf)
+    high = np.full(len(line_b), -np.inf)
+    below, above = line_b - _ROW_MARGIN, line_b + _ROW_MARGIN
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for u, v in ((0, 1), (1, 2), (2, 0)):
+            b0, b1, c0, c1 = pb[u], pb[v], pc[u], pc[v]
+            meets = (np.maximum(b0, b1) >= below) & (np.minimum(b0, b1) <= above)
+            step = b1 - b0
+            flat = step == 0
+            t_below = np.where(flat, 0.0, np.clip((below - b0) / step, 0.0, 1.0))
+            t_above = np.where(flat, 1.0, np.clip((above - b0) / step, 0.0, 1.0))
+            first, second = c0 + t_below * (c1 - c0), c0 + t_above * (c1 - c0)
+            low = np.where(meets, np.minimum(low, np.minimum(first, second)), low)
+            high = np.where(meets, np.maximum(high, np.maximum(first, second)), high)
+    # Every row lies within the slack of the triangle's box, so some edge meets its band;
+    # should none, the row keeps all its lines.
+    none = low > high
+    low[none], high[none] = -np.inf, np.inf
+    return low - _ROW_MARGIN, high + _ROW_MARGIN
+
+
+def _crossings_of(geometry, t_ids, line_b, line_c, columns=None):
+    """The crossings of (triangle, lattice line) pairs: barycentric test and interpolation.
+
+    ``columns`` (:func:`_block_columns`): keep only the crossings whose lines' block has
+    liver within 2 voxels of them (:func:`_near_liver`), those that can touch a liver
+    segment. Returns the five fields of :class:`SurfaceCrossings` for the kept pairs and
+    their triangles."""
+    pa, pb, pc, e1b, e1c, e2b, e2c, area, min_a, max_a, axis, b, c, size, orientation = geometry
+    qb = line_b - pb[0, t_ids]
+    qc = line_c - pc[0, t_ids]
+    inv = 1.0 / area[t_ids]
+    l1 = (qb * e2c[t_ids] - qc * e2b[t_ids]) * inv
+    l2 = (e1b[t_ids] * qc - e1c[t_ids] * qb) * inv
+    inside = (l1 >= -_BARYCENTRIC_SLACK) & (l2 >= -_BARYCENTRIC_SLACK) & (l1 + l2 <= 1.0 + _BARYCENTRIC_SLACK)
+    t_ids, line_b, line_c, l1, l2 = t_ids[inside], line_b[inside], line_c[inside], l1[inside], l2[inside]
+    a0 = pa[0, t_ids]
+    t = a0 + l1 * (pa[1, t_ids] - a0) + l2 * (pa[2, t_ids] - a0)
+    if columns is not None:
+        # Within the triangle's extent, as the block test of whole triangles reads it.
+        at = np.clip(t, min_a[t_ids], max_a[t_ids])
+        close = _near_liver(columns, at, at, line_b // BLOCK, line_c // BLOCK)
+        t_ids, line_b, line_c, t = t_ids[close], line_b[close], line_c[close], t[close]
+    sign = np.where(area[t_ids] * orientation > 0, 1, -1).astype(np.int8)
+    nearest = np.rint(t)
+    on_centre = np.abs(t - nearest) <= _ON_CENTRE
+    floor = np.floor(t)
+    marked_a = np.where(on_centre, nearest, np.where(sign > 0, floor + 1, floor)).astype(np.int64)
+    valid = (marked_a >= 0) & (marked_a < size[axis])
+    index = np.empty((int(valid.sum()), 3))
+    index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
+    marked = np.empty((len(index), 3), dtype=np.int64)
+    marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
+    fields = (np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked)
+    return fields, t_ids[valid]
 
 
 def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=None):
@@ -293,53 +397,35 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=
     kept = np.flatnonzero(useful)
     count_c = high_c[kept] - low_c[kept] + 1
     counts = (high_b[kept] - low_b[kept] + 1) * count_c
+    geometry = (pa, pb, pc, e1b, e1c, e2b, e2c, area, min_a, max_a, axis, b, c, size, orientation)
     outputs = []
 
-    def crossings_of(t_ids, line_b, line_c):
-        """The crossings of (triangle, lattice line) pairs: barycentric test and interpolation."""
-        qb = line_b - pb[0, t_ids]
-        qc = line_c - pc[0, t_ids]
-        inv = 1.0 / area[t_ids]
-        l1 = (qb * e2c[t_ids] - qc * e2b[t_ids]) * inv
-        l2 = (e1b[t_ids] * qc - e1c[t_ids] * qb) * inv
-        inside = (
-            (l1 >= -_BARYCENTRIC_SLACK) & (l2 >= -_BARYCENTRIC_SLACK) & (l1 + l2 <= 1.0 + _BARYCENTRIC_SLACK)
-        )
-        t_ids, line_b, line_c, l1, l2 = t_ids[inside], line_b[inside], line_c[inside], l1[inside], l2[inside]
-        a0 = pa[0, t_ids]
-        t = a0 + l1 * (pa[1, t_ids] - a0) + l2 * (pa[2, t_ids] - a0)
-        sign = np.where(area[t_ids] * orientation > 0, 1, -1).astype(np.int8)
-        nearest = np.rint(t)
-        on_centre = np.abs(t - nearest) <= _ON_CENTRE
-        floor = np.floor(t)
-        marked_a = np.where(on_centre, nearest, np.where(sign > 0, floor + 1, floor)).astype(np.int64)
-        valid = (marked_a >= 0) & (marked_a < size[axis])
-        index = np.empty((int(valid.sum()), 3))
-        index[:, axis], index[:, b], index[:, c] = t[valid], line_b[valid], line_c[valid]
-        marked = np.empty((len(index), 3), dtype=np.int64)
-        marked[:, axis], marked[:, b], marked[:, c] = marked_a[valid], line_b[valid], line_c[valid]
-        outputs.append((np.full(len(index), axis, dtype=np.int8), index, sign[valid], on_centre[valid], marked))
-
     if columns is not None:
+        columns, summed = columns
         many = counts > _MANY_LINES
         big, kept, count_c, counts = kept[many], kept[~many], count_c[~many], counts[~many]
         if len(big):
-            # Blocks of lines first: a skirt's large triangles span many lines off the liver.
-            first_b, first_c = low_b[big] // BLOCK, low_c[big] // BLOCK
-            blocks_c = high_c[big] // BLOCK - first_c + 1
-            item, rank = _enumerate((high_b[big] // BLOCK - first_b + 1) * blocks_c)
-            block_b = first_b[item] + rank // blocks_c[item]
-            block_c = first_c[item] + rank % blocks_c[item]
+            # Row by row: each row's lines within the triangle's projection (grown by a
+            # margin), then the exact test and the liver test of each crossing.
+            # Triangles, then rows, with no liver block within 2 voxels of their box along
+            # the lines (most of a skirt's): none of their crossings can touch a liver segment.
+            big = big[_occupied_in(summed, *_line_boxes(big, low_b[big], high_b[big], min_a, max_a, low_c, high_c, axis, b, c))]
+            item, rank = _enumerate(high_b[big] - low_b[big] + 1)
             t_ids = big[item]
-            close = _near_liver(columns, min_a[t_ids], max_a[t_ids], block_b, block_c)
-            t_ids, block_b, block_c = t_ids[close], block_b[close], block_c[close]
-            # The lines of each kept block within the triangle's range.
-            start_b = np.maximum(block_b * BLOCK, low_b[t_ids])
-            start_c = np.maximum(block_c * BLOCK, low_c[t_ids])
-            span_c = np.minimum(block_c * BLOCK + BLOCK - 1, high_c[t_ids]) - start_c + 1
-            span_b = np.minimum(block_b * BLOCK + BLOCK - 1, high_b[t_ids]) - start_b + 1
-            item, rank = _enumerate(span_b * span_c)
-            crossings_of(t_ids[item], start_b[item] + rank // span_c[item], start_c[item] + rank % span_c[item])
+            line_b = low_b[t_ids] + rank
+            close = _occupied_in(summed, *_line_boxes(t_ids, line_b, line_b, min_a, max_a, low_c, high_c, axis, b, c))
+            t_ids, line_b = t_ids[close], line_b[close]
+            c_low, c_high = _row_extents(pb[:, t_ids], pc[:, t_ids], line_b.astype(np.float64))
+            first_c = np.maximum(np.ceil(np.clip(c_low, -1.0, size[c])), low_c[t_ids]).astype(np.int64)
+            last_c = np.minimum(np.floor(np.clip(c_high, -1.0, size[c])), high_c[t_ids]).astype(np.int64)
+            item, rank = _enumerate(np.maximum(last_c - first_c + 1, 0))
+            fields, owner = _crossings_of(geometry, t_ids[item], line_b[item], first_c[item] + rank, columns)
+            # In the order of a scan by blocks of BLOCK x BLOCK lines (triangle, block row,
+            # block column, line row, line): what a leak message names does not depend
+            # on the enumeration.
+            row, line = fields[4][:, b], fields[4][:, c]
+            order = np.lexsort((line, row, line // BLOCK, row // BLOCK, owner))
+            outputs.append(tuple(field[order] for field in fields))
     ends = np.cumsum(counts)
     start = 0
     while start < len(kept):
@@ -350,7 +436,7 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=
         tri, offset = _enumerate(counts[start:stop])
         nc = count_c[start:stop][tri]
         t_ids = chunk[tri]
-        crossings_of(t_ids, low_b[t_ids] + offset // nc, low_c[t_ids] + offset % nc)
+        outputs.append(_crossings_of(geometry, t_ids, low_b[t_ids] + offset // nc, low_c[t_ids] + offset % nc)[0])
         start = stop
     if not outputs:
         return (

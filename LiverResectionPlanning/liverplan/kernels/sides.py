@@ -191,20 +191,25 @@ _MAX_BARRIER_RUN = 64
 def _off_barrier(start, coordinate, grid, axis, step, barrier):
     """From ``start``, step along ``axis`` while on barrier voxels (any number of steps up
     to :data:`_MAX_BARRIER_RUN`). Returns the first non-barrier voxel and a validity mask
-    (False when the grid ends first or the run is longer)."""
-    current, coordinate = start.copy(), coordinate.copy()
+    (False when the grid ends first or the run is longer). Each step works on the walks
+    still on the barrier only (most runs are a voxel or two long)."""
+    current = start.copy()
     valid = np.ones(len(start), bool)
-    moving = barrier[current]
+    active = np.flatnonzero(barrier[current])
+    position, coordinate = current[active], coordinate[active]
+    stride, limit = step * grid.strides[axis], grid.size[axis]
     for _ in range(_MAX_BARRIER_RUN):
-        if not moving.any():
+        if not len(active):
             break
-        coordinate = np.where(moving, coordinate + step, coordinate)
-        outside = (coordinate < 0) | (coordinate >= grid.size[axis])
-        valid &= ~(moving & outside)
-        moving &= ~outside
-        current = np.where(moving, current + step * grid.strides[axis], current)
-        moving &= barrier[current]
-    return current, valid & ~moving
+        coordinate = coordinate + step
+        inside = (coordinate >= 0) & (coordinate < limit)
+        valid[active[~inside]] = False  # the grid ends first: the walk stays where it was
+        active, position, coordinate = active[inside], position[inside] + stride, coordinate[inside]
+        current[active] = position
+        on = barrier[position]
+        active, position, coordinate = active[on], position[on], coordinate[on]
+    valid[active] = False  # a longer run
+    return current, valid
 
 
 def _walk_off_barrier(start, coordinate, grid, axis, step, barrier, hit_keys):
