@@ -439,13 +439,7 @@ def _scan_axis(corners, low, high, kept, axis, b, c, size, orientation, columns=
         outputs.append(_crossings_of(geometry, t_ids, low_b[t_ids] + offset // nc, low_c[t_ids] + offset % nc)[0])
         start = stop
     if not outputs:
-        return (
-            np.zeros(0, np.int8),
-            np.zeros((0, 3)),
-            np.zeros(0, np.int8),
-            np.zeros(0, bool),
-            np.zeros((0, 3), np.int64),
-        )
+        return np.zeros(0, np.int8), np.zeros((0, 3)), np.zeros(0, np.int8), np.zeros(0, bool), np.zeros((0, 3), np.int64)
     return tuple(np.concatenate([o[k] for o in outputs]) for k in range(5))
 
 

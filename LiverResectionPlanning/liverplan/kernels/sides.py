@@ -20,6 +20,7 @@ from .barrier import SurfaceCrossings
 __all__ = [
     "barrier_faces",
     "VoxelGrid",
+    "BitFlags",
     "SegmentSet",
     "hit_segments",
     "is_touched",
@@ -43,6 +44,18 @@ class VoxelGrid:
         k, rest = np.divmod(flat, self.strides[2])
         j, i = np.divmod(rest, self.strides[1])
         return np.stack([i, j, k], axis=-1)
+
+
+class BitFlags:
+    """Flags read as one bit of an integer array: ``flags[index]`` is the bool array
+    ``values[index] & bit != 0``. Stands for a bool array wherever the side assignment
+    only gathers from it (several surfaces' flags in one array)."""
+
+    def __init__(self, values: np.ndarray, bit) -> None:
+        self.values, self.bit = values, values.dtype.type(bit)
+
+    def __getitem__(self, index) -> np.ndarray:
+        return (self.values[index] & self.bit) != 0
 
 
 def segment_keys(lower_flat: np.ndarray, axis: np.ndarray) -> np.ndarray:

@@ -69,6 +69,131 @@ def case_labelmap(case, spacing_mm=None) -> sitk.Image:
 _shared_labels: dict = {}
 
 
+def _shared_entry(liver_label):
+    """The per-image cache of a label image :func:`case_labelmap` shares, or None."""
+    entry = _shared_labels.get(id(liver_label))
+    return entry[1] if entry is not None and entry[0] is liver_label else None
+
+
+class _Regions:
+    """Growths through the liver minus the barrier on the label crop with the barrier
+    written above every label (``work``, (k, j, i)), for every growth of a call (the
+    tumours, the voxels they missed, each tumour group).
+
+    A flood fill (SimpleITK ConnectedThreshold, face connectivity) costs what it reaches,
+    the part to resect: a labelling of all components of the box cost more whenever the
+    resected part is small beside the liver (parenchyma-sparing plans). On a label image
+    :func:`case_labelmap` shares (``shared``: its cache), the box of the last growth,
+    grown by :data:`_HINT_MARGIN` voxels and holding every tumour voxel, is labelled
+    first (``scipy.ndimage.label``, face connectivity): when the seeds' components there
+    have no free face neighbour outside the box, they are the whole growth, exactly (no
+    free path leaves them); otherwise the flood fill runs. A re-evaluation after a drag
+    moves the resected part by a few voxels.
+    """
+
+    def __init__(self, work: np.ndarray, lower: int, upper: int, *, shared=None, tumour_flat=None) -> None:
+        self.work = work
+        self.lower, self.upper = lower, upper
+        self.shape = work.shape
+        self.image = None
+        self.shared = shared
+        self.tumour_box = None if tumour_flat is None or not len(tumour_flat) else _flat_box(tumour_flat, work.shape)
+
+    def grow(self, seed_flat: np.ndarray) -> np.ndarray:
+        """Flat boolean array (owned): the voxels face-connected to a seed within the range."""
+        seed_flat = np.asarray(seed_flat, dtype=np.int64)
+        hint = None if self.shared is None else self.shared.get(("growth box", self.lower, self.upper))
+        if hint is not None:
+            grown = self._grow_within(seed_flat, hint)
+            if grown is not None:
+                growths["within the hint box"] += 1
+                return grown
+        growths["flood fill"] += 1
+        grown = self._flood(seed_flat)
+        if self.shared is not None:
+            box = _mask_box(grown.reshape(self.shape))
+            if box is not None:
+                self.shared[("growth box", self.lower, self.upper)] = box
+        return grown
+
+    def _flood(self, seed_flat):
+        if self.image is None:
+            self.image = sitk.GetImageFromArray(self.work)
+        k, rest = np.divmod(seed_flat, self.shape[1] * self.shape[2])
+        j, i = np.divmod(rest, self.shape[2])
+        grown = sitk.ConnectedThreshold(
+            self.image,
+            seedList=[(int(a), int(b), int(c)) for a, b, c in zip(i, j, k)],
+            lower=float(self.lower),
+            upper=float(self.upper),
+            replaceValue=1,
+            connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
+        )
+        return sitk.GetArrayViewFromImage(grown).ravel() > 0
+
+    def _grow_within(self, seed_flat, hint):
+        """The growth from the labelling of the hint box, or None when it is not proven
+        whole (a seed outside the box, or a free face neighbour of the grown part outside)."""
+        from scipy import ndimage
+
+        low, high = np.array(hint[0]) - _HINT_MARGIN, np.array(hint[1]) + _HINT_MARGIN
+        if self.tumour_box is not None:
+            low, high = np.minimum(low, self.tumour_box[0]), np.maximum(high, self.tumour_box[1])
+        low, high = np.maximum(low, 0), np.minimum(high, self.shape)
+        seeds = np.stack(np.unravel_index(seed_flat, self.shape), axis=1)
+        if not np.all((seeds >= low) & (seeds < high)):
+            return None
+        box = tuple(slice(int(a), int(b)) for a, b in zip(low, high))
+        part = self.work[box]
+        labels, _ = ndimage.label((part >= self.lower) & (part <= self.upper))
+        chosen = np.unique(labels[tuple((seeds - low).T)])
+        if chosen[0] == 0:
+            return None  # a seed off the range: the flood fill decides
+        grown_part = labels == chosen[0]
+        for label in chosen[1:]:
+            grown_part |= labels == label
+        for axis in range(3):
+            for side in (0, 1):
+                at = (low[axis] - 1) if side == 0 else high[axis]
+                if at < 0 or at >= self.shape[axis]:
+                    continue
+                face = [slice(None)] * 3
+                face[axis] = 0 if side == 0 else -1
+                outside = list(box)
+                outside[axis] = int(at)
+                beyond = self.work[tuple(outside)]
+                if np.any(grown_part[tuple(face)] & (beyond >= self.lower) & (beyond <= self.upper)):
+                    return None
+        grown = np.zeros(self.shape, bool)
+        grown[box] = grown_part
+        found = _mask_box(grown_part)
+        self.shared[("growth box", self.lower, self.upper)] = (found[0] + low, found[1] + low)
+        return grown.ravel()
+
+
+#: Voxels the box of the last growth is grown by for the next (a drag's step).
+_HINT_MARGIN = 8
+#: How the growths of this process were answered (read by the tests).
+growths = {"within the hint box": 0, "flood fill": 0}
+
+
+def _flat_box(flat, shape):
+    """(low, high) (k, j, i) of flat indices, high exclusive."""
+    coords = np.stack(np.unravel_index(flat, shape), axis=1)
+    return coords.min(axis=0), coords.max(axis=0) + 1
+
+
+def _mask_box(mask):
+    """(low, high) (k, j, i) of a 3D bool array's True voxels (high exclusive), or None."""
+    bounds = []
+    for axis in range(3):
+        along = np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis)))
+        if not len(along):
+            return None
+        bounds.append((along[0], along[-1] + 1))
+    return np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+
+
 def _case_voxels(liver_label, crop, reference, tumours, liver_value, box):
     """What resection_volumes reads of the case on the liver box, whatever the surface:
     (liver flags, largest label, tumour ids, their flat indices, occupied blocks, liver

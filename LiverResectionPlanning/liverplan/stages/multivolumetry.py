@@ -19,7 +19,7 @@ import SimpleITK as sitk
 from ..errors import InputError, InvalidPlanError, ResectionLeakError
 from ..kernels.barrier import as_triangle_mesh, mirrors, occupied_blocks, surface_crossings, to_index
 from ..kernels.geometry import index_to_physical
-from ..kernels.sides import SegmentSet, VoxelGrid, assign_sides, hit_segments
+from ..kernels.sides import BitFlags, SegmentSet, VoxelGrid, assign_sides, hit_segments
 from .extension import extend_edges
 from .labelmaps import _cached_liver_box, _check_label, _sub_reference, _tumour_voxels
 from .volumetry import _MIN_REMNANT_FRACTION, Volumetry, _mm, _result, _tumour_cut, _tumour_name
@@ -282,33 +282,26 @@ def multi_resection_volumes(
     # A surface's own barrier voxels take their side of it as in resection_volumes
     # (assign_sides), with the other surfaces' voxels as plain neighbours on their side.
     conflicts = 0
-    # Scratch flags, set and reset locally (no sort of the voxels per surface).
-    mask, grown, centre = (np.zeros(liver.size, bool) for _ in range(3))
-    scratch = np.zeros(liver.size, np.uint8)
-    steps = np.concatenate([grid.strides, -grid.strides])
+    # Per voxel, the surfaces whose barrier it is (a bit each): assign_sides reads one
+    # surface's voxels, and the growth's side of it, as one bit of an array (BitFlags),
+    # not flags scattered into and cleared from full-size scratch arrays per surface.
+    own_bits = np.zeros(liver.size, np.uint16)
     for number, found in enumerate(crossings):
         marked = grid.flat(found.marked)
-        mask[marked] = True
-        own = barrier_flat[mask[barrier_flat]]  # sorted and unique, as barrier_flat
-        mask[marked] = False
+        own_bits[marked[barrier[marked]]] |= np.uint16(1 << number)
+    scratch = np.zeros(liver.size, np.uint8)
+    for number, found in enumerate(crossings):
+        flag = np.uint16(1 << number)
+        own = barrier_flat[(own_bits[barrier_flat] & flag) != 0]  # sorted and unique, as barrier_flat
         if not len(own):
             continue
-        flag = np.uint16(1 << number)
-        # assign_sides reads the masks at the voxels and their face neighbours only
-        # (and at voxel 0, where it points the neighbours outside the grid).
-        near = (own[:, None] + steps).ravel()
-        near = np.concatenate([[0], own, near[(near >= 0) & (near < liver.size)]])
-        mask[own] = True
-        grown[near] = (voxel_bits[near] & flag) > 0
-        centre[marked[found.on_centre]] = True
-        on_centre = centre[own]
-        centre[marked[found.on_centre]] = False
+        on_centre = np.isin(own, grid.flat(found.marked[found.on_centre]))
         own_keys = SegmentSet(keys[number], liver.size, bits=scratch)
-        sides, disagree = assign_sides(own, on_centre, liver, mask, grown, grid, own_keys)
+        sides, disagree = assign_sides(
+            own, on_centre, liver, BitFlags(own_bits, flag), BitFlags(voxel_bits, flag), grid, own_keys
+        )
         own_keys.remove(keys[number])
         voxel_bits[own] = np.where(sides, voxel_bits[own] | flag, voxel_bits[own] & ~flag)
-        mask[own] = False
-        grown[near] = False
         conflicts += disagree
 
     voxel_ml = float(np.prod(liver_label.GetSpacing())) / 1000.0

@@ -38,7 +38,7 @@ from ..kernels.barrier import as_triangle_mesh, mirrors, surface_crossings, to_i
 from ..kernels.geometry import as_points, index_to_physical, physical_to_index
 from ..kernels.sides import SegmentSet, VoxelGrid, assign_sides, hit_segments, leak_crossings
 from .extension import extend_edges
-from .labelmaps import _cached_liver_box, _case_voxels, _check_label, _sub_reference
+from .labelmaps import _cached_liver_box, _case_voxels, _check_label, _Regions, _shared_entry, _sub_reference
 
 __all__ = ["Volumetry", "resection_volumes"]
 
@@ -126,36 +126,6 @@ def _boundary_points(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
 
 def _mm(point) -> str:
     return "(" + ", ".join(f"{v:.1f}" for v in point) + ") mm"
-
-
-class _Regions:
-    """Growths through the liver minus the barrier: the label crop with the barrier
-    written above every label, made an image once for every growth of a call (the
-    tumours, the voxels they missed, each tumour group).
-
-    A flood fill (SimpleITK ConnectedThreshold, face connectivity) costs what it reaches,
-    the part to resect: a labelling of all components of the box cost more whenever the
-    resected part is small beside the liver (parenchyma-sparing plans).
-    """
-
-    def __init__(self, work: np.ndarray, lower: int, upper: int) -> None:
-        self.image = sitk.GetImageFromArray(work)
-        self.lower, self.upper = float(lower), float(upper)
-        self.shape = work.shape
-
-    def grow(self, seed_flat: np.ndarray) -> np.ndarray:
-        """Flat boolean array (owned): the voxels face-connected to a seed within the range."""
-        k, rest = np.divmod(np.asarray(seed_flat, dtype=np.int64), self.shape[1] * self.shape[2])
-        j, i = np.divmod(rest, self.shape[2])
-        grown = sitk.ConnectedThreshold(
-            self.image,
-            seedList=[(int(a), int(b), int(c)) for a, b, c in zip(i, j, k)],
-            lower=self.lower,
-            upper=self.upper,
-            replaceValue=1,
-            connectivity=sitk.ConnectedThresholdImageFilter.FaceConnectivity,
-        )
-        return sitk.GetArrayViewFromImage(grown).ravel() > 0
 
 
 def _seed_voxels(seeds, liver_label, full, offset, grid, liver_value, barrier) -> np.ndarray:
@@ -275,7 +245,7 @@ def resection_volumes(
     barrier_label = largest_label + 1
     work = crop if barrier_label <= np.iinfo(crop.dtype).max else crop.astype(np.uint32)
     work.ravel()[barrier_flat] = barrier_label
-    regions = _Regions(work, liver_value, barrier_label - 1)
+    regions = _Regions(work, liver_value, barrier_label - 1, shared=_shared_entry(liver_label), tumour_flat=tumour_flat)
     del work
     warnings: list[str] = []
     if seeds is not None:
