@@ -116,12 +116,14 @@ def surface_crossings(
     low = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (3, u) triangle boxes
     high = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
     spans = spans[useful]
-    summed = None if occupied is None else _summed_blocks(occupied)
+    summed = None if occupied is None else _derived(occupied, "summed", lambda: _summed_blocks(occupied))
     results = []
     for axis, (b, c) in enumerate(_OTHER_AXES):
         both = (1 << b) | (1 << c)
         kept = np.flatnonzero(((spans & both) == both) & (high[axis] >= -1.0) & (low[axis] <= size[axis]))
-        columns = None if occupied is None else (_block_columns(occupied, axis, b, c), summed)
+        columns = None
+        if occupied is not None:
+            columns = (_derived(occupied, ("columns", axis), lambda a=axis, b=b, c=c: _block_columns(occupied, a, b, c)), summed)
         results.append(_scan_axis(corners, low, high, kept, axis, b, c, size, -1 if flip else 1, columns))
     return SurfaceCrossings(*(np.concatenate([r[field] for r in results]) for field in range(5)))
 
@@ -498,23 +500,32 @@ def triangles_near(index_points: np.ndarray, triangles: np.ndarray, occupied: np
     return np.flatnonzero(keep | _large(coordinates, triangles, block))
 
 
-#: The last read-only occupancy given to :func:`_vertex_near` and its dilation (the
-#: surfaces of one call, or the calls on one shared case labelmap, use the same array).
-_last_dilation: list = [None, None]
+#: The last read-only occupancy (the surfaces of one call, or the calls on one shared case
+#: labelmap, use the same array) and what was derived from it: its dilation, its running
+#: counts per axis, its summed-area table.
+_last_occupancy: list = [None, {}]
+
+
+def _derived(occupied: np.ndarray, name, make):
+    """``make()``, kept with ``occupied`` while it is the last read-only occupancy."""
+    if occupied.flags.writeable:
+        return make()
+    if _last_occupancy[0] is not occupied:
+        _last_occupancy[:] = [occupied, {}]  # holds the array: its id is not reused meanwhile
+    cache = _last_occupancy[1]
+    if name not in cache:
+        cache[name] = make()
+    return cache[name]
 
 
 def _vertex_near(coordinates: np.ndarray, occupied: np.ndarray, block: int = BLOCK) -> np.ndarray:
     """Per vertex ((3, n) index coordinates): in or next to an occupied block."""
     from scipy import ndimage
 
-    reusable = block == BLOCK and not occupied.flags.writeable
-    if reusable and _last_dilation[0] is occupied:
-        near = _last_dilation[1]
-    else:
-        # Blocks in or next to an occupied one, with a border of one block around the grid.
-        near = ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
-        if reusable:
-            _last_dilation[:] = [occupied, near]
+    # Blocks in or next to an occupied one, with a border of one block around the grid.
+    near = _derived(
+        occupied, ("dilation", block), lambda: ndimage.binary_dilation(np.pad(occupied, 1), np.ones((3, 3, 3), bool))
+    )
     n_k, n_j, n_i = near.shape
     cell = np.floor(coordinates * (1.0 / block)).astype(np.int64) + 1
     for axis, count in enumerate((n_i, n_j, n_k)):

@@ -62,9 +62,12 @@ def segment_keys(lower_flat: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return lower_flat * 3 + axis
 
 
-def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
+def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid, *, per_crossing: bool = False):
     """Keys (lower voxel * 3 + axis) of the segments touched by the surface, and for each
-    touched segment the sum of its crossings' signs (0: it grazes, entering and leaving)."""
+    touched segment the sum of its crossings' signs (0: it grazes, entering and leaving).
+    ``per_crossing``: also, per crossing off the voxel centres, the position of its
+    segment among the keys (-1: the segment leaves the grid; -1 for the crossings on a
+    centre, which touch two segments)."""
     axis = crossings.axis.astype(np.int64)
     coordinate = np.floor(crossings.index[np.arange(len(axis)), axis]).astype(np.int64)
     centre = crossings.on_centre
@@ -84,7 +87,14 @@ def hit_segments(crossings: SurfaceCrossings, grid: VoxelGrid):
     keys = segment_keys(grid.flat(lower[inside]), axes[inside])
     signs = np.where(centre[rows[inside]], 0, crossings.sign[rows[inside]]).astype(np.int64)
     unique, inverse = np.unique(keys, return_inverse=True)
-    return unique, np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
+    sums = np.bincount(inverse, weights=signs, minlength=len(unique)).astype(np.int64)
+    if not per_crossing:
+        return unique, sums
+    entry = np.flatnonzero(inside)  # the first int((~centre).sum()) entries are the off-centre crossings
+    off = entry < int(np.count_nonzero(~centre))
+    position = np.full(len(axis), -1, np.int64)
+    position[rows[entry[off]]] = inverse[off]
+    return unique, sums, position
 
 
 class SegmentSet:

@@ -97,7 +97,7 @@ class _Regions:
         self.shape = work.shape
         self.image = None
         self.shared = shared
-        self.tumour_box = None if tumour_flat is None or not len(tumour_flat) else _flat_box(tumour_flat, work.shape)
+        self.tumour_flat = tumour_flat
 
     def grow(self, seed_flat: np.ndarray) -> np.ndarray:
         """Flat boolean array (owned): the voxels face-connected to a seed within the range."""
@@ -137,8 +137,13 @@ class _Regions:
         from scipy import ndimage
 
         low, high = np.array(hint[0]) - _HINT_MARGIN, np.array(hint[1]) + _HINT_MARGIN
-        if self.tumour_box is not None:
-            low, high = np.minimum(low, self.tumour_box[0]), np.maximum(high, self.tumour_box[1])
+        if self.tumour_flat is not None and len(self.tumour_flat):
+            # Kept with the case's (read-only) tumour voxels: the same array at every call.
+            found = self.shared.get(("tumour box", self.shape))
+            if found is None or found[0] is not self.tumour_flat:
+                found = (self.tumour_flat, _flat_box(self.tumour_flat, self.shape))
+                self.shared[("tumour box", self.shape)] = found
+            low, high = np.minimum(low, found[1][0]), np.maximum(high, found[1][1])
         low, high = np.maximum(low, 0), np.minimum(high, self.shape)
         seeds = np.stack(np.unravel_index(seed_flat, self.shape), axis=1)
         if not np.all((seeds >= low) & (seeds < high)):

@@ -19,7 +19,7 @@ import SimpleITK as sitk
 from ..errors import InputError, InvalidPlanError, ResectionLeakError
 from ..kernels.barrier import as_triangle_mesh, mirrors, occupied_blocks, surface_crossings, to_index
 from ..kernels.geometry import index_to_physical
-from ..kernels.sides import BitFlags, SegmentSet, VoxelGrid, assign_sides, hit_segments
+from ..kernels.sides import BitFlags, SegmentSet, VoxelGrid, assign_sides, hit_segments, is_touched
 from .extension import extend_edges
 from .labelmaps import _cached_liver_box, _check_label, _sub_reference, _tumour_voxels
 from .volumetry import _MIN_REMNANT_FRACTION, Volumetry, _mm, _result, _tumour_cut, _tumour_name
@@ -170,7 +170,7 @@ def multi_resection_volumes(
     values = tumour_ids[tumour_flat].astype(np.int64)
     tumour_of = np.where(values >= first_mesh_id, values - first_mesh_id, values - liver_value - 1)
     n_tumours = int(tumour_of.max(initial=-1)) + 1
-    crossings, keys, sums = [], [], []
+    crossings, keys, sums, positions = [], [], [], []
     barrier = np.zeros(liver.size, bool)
     occupied = occupied_blocks(crop, liver_value)
     occupied.setflags(write=False)  # one dilation for every surface (barrier._vertex_near)
@@ -184,9 +184,10 @@ def multi_resection_volumes(
         # Only the triangles near the liver can touch a segment with a liver end (as resection_volumes).
         found = surface_crossings(index_points, triangles, grid.size, flip=mirrors(liver_label), occupied=occupied)
         crossings.append(found)
-        hit_keys, hit_sums = hit_segments(found, grid)
+        hit_keys, hit_sums, position = hit_segments(found, grid, per_crossing=True)
         keys.append(hit_keys)
         sums.append(hit_sums)
+        positions.append(position)
         barrier[grid.flat(found.marked)] = True
     barrier &= liver
     all_keys, touch_count = np.unique(np.concatenate(keys), return_counts=True)
@@ -198,21 +199,17 @@ def multi_resection_volumes(
 
     # Component graph: (a, b, surface) for each transversal crossing touched by one surface only.
     edges = []
+    # Segments touched by two surfaces or more: few (where surfaces meet), so a binary search.
+    shared_keys = all_keys[touch_count > 1]
     for number, found in enumerate(crossings):
-        rows = np.flatnonzero(~found.on_centre)
         for axis in range(3):
-            mine = rows[found.axis[rows] == axis]
-            lower_a = np.floor(found.index[mine, axis]).astype(np.int64)
-            inside = (lower_a >= 0) & (lower_a <= grid.size[axis] - 2)
-            mine, lower_a = mine[inside], lower_a[inside]
-            lower = found.marked[mine].copy()
-            lower[:, axis] = lower_a
-            lower_flat = grid.flat(lower)
-            key = lower_flat * 3 + axis
-            position = np.minimum(np.searchsorted(keys[number], key), len(keys[number]) - 1)
-            single = touch_count[np.minimum(np.searchsorted(all_keys, key), len(all_keys) - 1)] == 1
-            keep = (sums[number][position] != 0) & single
-            lower_a, lower_flat = lower_a[keep], lower_flat[keep]
+            # The crossings off the centres, inside the grid (hit_segments' positions).
+            position = positions[number][found.axis == axis]
+            position = position[position >= 0]
+            key = keys[number][position]
+            keep = (sums[number][position] != 0) & ~is_touched(key, shared_keys)
+            lower_flat = key[keep] // 3
+            lower_a = grid.coords(lower_flat)[:, axis]
             below, ok_below = walk_off_barrier(lower_flat, lower_a, grid, axis, -1, barrier, touched)
             above, ok_above = walk_off_barrier(lower_flat + grid.strides[axis], lower_a + 1, grid, axis, 1, barrier, touched)
             ok = ok_below & ok_above & liver[below] & liver[above]
