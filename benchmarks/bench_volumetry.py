@@ -296,6 +296,65 @@ def real_case(repeat: int = 7) -> None:
     )
 
 
+def drag(repeat: int = 7, steps_mm=(0.0, 1.0, 2.0, 3.0, 2.0, 1.0, -1.0, -2.0)) -> None:
+    """liver-case-a: the volumetry a drag re-evaluates. The plan of bench_reevaluate.py
+    (the sphere of bench_plan.py) with control point (1, 1) moved along the surface normal
+    by each of ``steps_mm`` in turn, each edit's surface mesh built as ``plan.reevaluate``
+    builds it (with its skirt); every round times today's volumetry and the baseline's on
+    each mesh in that order (a drag's sequence: today's reuses the previous growth's box),
+    through the shared case labelmap, and checks the voxels."""
+    case_dir = _case_dir()
+    if case_dir is None:
+        print("liver-case-a not found (set LIVERPLAN_DATA): drag skipped")
+        return
+    import logging
+
+    from bench_reevaluate import edited_plan
+
+    from liverplan import pipeline
+
+    logging.disable(logging.WARNING)
+    baseline = baseline_volumetry()
+    case = layouts.read_case(case_dir)
+    plan = edited_plan(case)
+    normal = plan.surface.normals(np.array([0.5]), np.array([0.5]))[0]
+    point = plan.surface.control_points[1, 1].copy()
+    meshes = []
+    for step in steps_mm:
+        edited = plan.with_control_point(1, 1, point + step * normal)
+        sphere = pipeline._extension_sphere(edited.p_internal, edited.p_external, edited.parameters)
+        meshes.append(pipeline._surface_mesh(edited.surface, edited.parameters, sphere, edited.p_internal, edited.contour_points))
+    label = labelmaps.case_labelmap(case, plan.parameters.spacing_mm)
+    same = all(
+        same_voxels(volumetry.resection_volumes(label, m, tumours=case.tumours), baseline.resection_volumes(label, m, tumours=case.tumours))
+        for m in meshes
+    )
+    today, before, today_cpu, before_cpu = [], [], [], []
+    counts = dict(labelmaps.growths)
+    for _ in range(repeat):
+        for mesh in meshes:
+            for function, wall, cpu in (
+                (volumetry.resection_volumes, today, today_cpu),
+                (baseline.resection_volumes, before, before_cpu),
+            ):
+                start, start_cpu = time.perf_counter(), time.process_time()
+                function(label, mesh, tumours=case.tumours)
+                wall.append(time.perf_counter() - start)
+                cpu.append(time.process_time() - start_cpu)
+    hinted = labelmaps.growths["within the hint box"] - counts["within the hint box"]
+    flooded = labelmaps.growths["flood fill"] - counts["flood fill"]
+    result = volumetry.resection_volumes(label, meshes[-1], tumours=case.tumours)
+    print(
+        f"liver-case-a drag, {len(meshes)} edits of control point (1, 1) ({', '.join(f'{s:g}' for s in steps_mm)} mm), "
+        f"{meshes[0].GetNumberOfPolys():,} triangles, last edit resected {result.resected_ml:.2f} ml; same voxels as the "
+        f"baseline on every edit: {same}; resection_volumes median {1000 * np.median(today):.1f} ms wall, "
+        f"{1000 * np.median(today_cpu):.1f} ms CPU; baseline {1000 * np.median(before):.1f} ms wall, "
+        f"{1000 * np.median(before_cpu):.1f} ms CPU ({np.median(before) / np.median(today):.2f}x wall, "
+        f"{np.median(before_cpu) / np.median(today_cpu):.2f}x CPU); today's growths: {hinted} within the last box, "
+        f"{flooded} flood fills"
+    )
+
+
 _MEMORY_CHILD = """
 import gc, sys
 sys.path.insert(0, {benchmarks!r})
@@ -357,6 +416,7 @@ def main(argv=None) -> None:
     logging.disable(logging.WARNING)  # the phantom's warning, once per call
     scaling(repeat=args.repeat)
     real_case(repeat=args.repeat)
+    drag(repeat=args.repeat)
     if not args.no_memory:
         memory()
 

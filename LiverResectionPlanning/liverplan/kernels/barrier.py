@@ -98,9 +98,11 @@ def surface_crossings(
         they refer to the physical normal.
     occupied : (K, J, I) bool ndarray, optional
         Blocks of :data:`BLOCK`^3 voxels holding liver (:func:`occupied_blocks`): scan
-        only the triangles :func:`triangles_near` keeps. The result is that of
-        ``surface_crossings(index_points, triangles[triangles_near(...)], size)``, row for
-        row, without a pass of floating-point work over the whole mesh.
+        only the triangles :func:`triangles_near` keeps, without a pass of floating-point
+        work over the whole mesh; large triangles' lines are taken row by row within their
+        projection and their crossings with no liver block near are dropped. Every
+        crossing that touches a segment with an end in an occupied block is returned, in
+        the order of the scan of the near triangles (large ones by blocks of lines).
     """
     size = np.asarray(size, dtype=np.int64)
     coordinates = np.ascontiguousarray(np.asarray(index_points, dtype=np.float64).T)  # (3, n)
@@ -240,10 +242,8 @@ def _large(coordinates, triangles, block):
 
 def _lines(low, high, slack, count):
     """First and last lattice coordinate in [low - slack, high + slack], inside the grid."""
-    return (
-        np.maximum(np.ceil(low - slack), 0).astype(np.int64),
-        np.minimum(np.floor(high + slack), count - 1).astype(np.int64),
-    )
+    first, last = np.maximum(np.ceil(low - slack), 0), np.minimum(np.floor(high + slack), count - 1)
+    return first.astype(np.int64), last.astype(np.int64)
 
 
 def _block_columns(occupied, axis, b, c):
