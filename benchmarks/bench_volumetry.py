@@ -196,16 +196,21 @@ def _case_dir() -> Path | None:
     return case_dir if (case_dir / "liver.vtk").is_file() else None
 
 
-def _interleaved(functions, repeat: int) -> list[float]:
-    """Median seconds of each function, the runs interleaved (the same load on each)."""
+def _interleaved(functions, repeat: int, *, cpu: list | None = None) -> list[float]:
+    """Median seconds of each function, the runs interleaved (the same load on each);
+    ``cpu``: filled with the medians of this process's CPU time (all its threads)."""
     for function in functions:
         function()
     times = [[] for _ in functions]
+    cpu_times = [[] for _ in functions]
     for _ in range(repeat):
-        for row, function in zip(times, functions):
-            start = time.perf_counter()
+        for row, cpu_row, function in zip(times, cpu_times, functions):
+            start, start_cpu = time.perf_counter(), time.process_time()
             function()
             row.append(time.perf_counter() - start)
+            cpu_row.append(time.process_time() - start_cpu)
+    if cpu is not None:
+        cpu[:] = [float(np.median(row)) for row in cpu_times]
     return [float(np.median(row)) for row in times]
 
 
@@ -225,11 +230,12 @@ def scaling(sizes=(1e6, 3e6, 1e7, 3e7, 8e7), repeat: int = 7) -> None:
     from 1e6 to 8e7 voxels (runs interleaved)."""
     surface = cut_plane()
     baseline = baseline_volumetry()
-    rows = []
+    rows, cpu_rows = [], []
     for voxels in sizes:
         image = scaled_label_image(voxels)
         seed = image.TransformPhysicalPointToIndex(tuple(TUMOUR_CENTRE))
         same = same_voxels(volumetry.resection_volumes(image, surface), baseline.resection_volumes(image, surface))
+        cpu = []
         ours, bare, before = _interleaved(
             [
                 lambda image=image: volumetry.resection_volumes(image, surface),
@@ -237,22 +243,28 @@ def scaling(sizes=(1e6, 3e6, 1e7, 3e7, 8e7), repeat: int = 7) -> None:
                 lambda image=image: baseline.resection_volumes(image, surface),
             ],
             repeat if voxels < 5e7 else max(3, repeat // 2),
+            cpu=cpu,
         )
         count = int(np.prod(image.GetSize()))
         rows.append((count, ours, bare, before))
+        cpu_rows.append(cpu)
         print(
             f"{count:>11,} voxels {image.GetSize()}: resection_volumes {1000 * ours:8.1f} ms, bare "
             f"ConnectedThreshold {1000 * bare:8.1f} ms, ratio {ours / bare:5.2f}x, above it {1000 * (ours - bare):7.1f} ms; "
-            f"baseline {1000 * before:8.1f} ms ({before / bare:5.2f}x bare); same voxels as the baseline: {same}",
+            f"baseline {1000 * before:8.1f} ms ({before / bare:5.2f}x bare); same voxels as the baseline: {same}; "
+            f"CPU: {1000 * cpu[0]:.1f} / {1000 * cpu[1]:.1f} / {1000 * cpu[2]:.1f} ms ({cpu[0] / cpu[1]:.2f}x bare, "
+            f"baseline {cpu[2] / cpu[1]:.2f}x)",
             flush=True,
         )
     counts, ours, bare, before = (np.array(column, dtype=float) for column in zip(*rows))
     k = np.polyfit(np.log(counts), np.log(ours), 1)[0]
     k_bare = np.polyfit(np.log(counts), np.log(bare), 1)[0]
     k_before = np.polyfit(np.log(counts), np.log(before), 1)[0]
+    first = cpu_rows[0]
     print(
-        f"fixed cost (above the bare growth at {int(counts[0]):,} voxels): {1000 * (ours[0] - bare[0]):.1f} ms "
-        f"(target <= 10 ms); baseline {1000 * (before[0] - bare[0]):.1f} ms"
+        f"fixed cost (above the bare growth at {int(counts[0]):,} voxels): {1000 * (ours[0] - bare[0]):.1f} ms wall, "
+        f"{1000 * (first[0] - first[1]):.1f} ms CPU (target <= 10 ms); baseline {1000 * (before[0] - bare[0]):.1f} ms "
+        f"wall, {1000 * (first[2] - first[1]):.1f} ms CPU"
     )
     print(
         f"scaling: resection_volumes ~ voxels^{k:.2f} (target k <= 1); bare ConnectedThreshold ~ voxels^{k_bare:.2f}; "
@@ -280,19 +292,21 @@ def real_case(repeat: int = 7) -> None:
     mesh = plan.surface_mesh
     ours = volumetry.resection_volumes(label, mesh, tumours=case.tumours)
     before = baseline.resection_volumes(label, mesh, tumours=case.tumours)
+    cpu = []
     new, old = _interleaved(
         [
             lambda: volumetry.resection_volumes(label, mesh, tumours=case.tumours),
             lambda: baseline.resection_volumes(label, mesh, tumours=case.tumours),
         ],
         repeat,
+        cpu=cpu,
     )
     print(
         f"liver-case-a, automatic plan, {label.GetSize()} at {label.GetSpacing()[0]:.1f} mm, "
         f"{mesh.GetNumberOfPolys():,} triangles: resected {ours.resected_ml:.2f} ml of {ours.total_ml:.2f} ml "
         f"({ours.resected_voxels:,} voxels, {ours.barrier_voxels:,} barrier voxels); same voxels as the baseline: "
         f"{same_voxels(ours, before)}; resection_volumes {1000 * new:.1f} ms, baseline {1000 * old:.1f} ms "
-        f"({old / new:.2f}x)"
+        f"({old / new:.2f}x); CPU {1000 * cpu[0]:.1f} ms, baseline {1000 * cpu[1]:.1f} ms"
     )
 
 
