@@ -20,7 +20,7 @@ from liverplan.kernels.geometry import polydata_from_arrays
 from liverplan.stages.volumetry import resection_volumes
 
 SEMI_AXES = np.array([60.0, 45.0, 40.0])
-TUMOURS = (((30.0, -10.0, 5.0), 8.0), ((-35.0, 5.0, 0.0), 7.0))
+TUMOURS = (((42.0, -5.0, 3.0), 6.0), ((38.0, 16.0, 0.0), 5.0))
 
 
 def bumped_plane(x: float, *, bump_mm: float = 0.0, centre=(0.0, 0.0), half_mm: float = 90.0, resolution: int = 61):
@@ -58,12 +58,13 @@ def test_drag_edits_reuse_the_last_box_and_match_a_fresh_growth(shared_and_copy)
     label, copy = shared_and_copy
     counts = labelmaps.growths
     edits = [
-        (bumped_plane(12.3), None),  # the first growth: a flood fill
-        (bumped_plane(12.3, bump_mm=3.0), "within"),  # a control point dragged by 3 mm
-        (bumped_plane(12.3, bump_mm=3.0, centre=(8.0, -6.0)), "within"),
-        (bumped_plane(14.5, bump_mm=-2.0), "within"),  # the whole surface 2.5 mm on
-        (bumped_plane(-20.0), "flood"),  # the resected part far beyond the last box
-        (bumped_plane(-20.0, bump_mm=4.0), "within"),
+        (bumped_plane(30.3), None),  # the first growth: a flood fill
+        (bumped_plane(30.3, bump_mm=3.0), "within"),  # a control point dragged by 3 mm
+        (bumped_plane(30.3, bump_mm=3.0, centre=(8.0, -6.0)), "within"),
+        (bumped_plane(32.8, bump_mm=-2.0), "within"),  # the whole surface 2.5 mm on
+        (bumped_plane(20.3), "flood"),  # the resected part beyond the last box
+        (bumped_plane(20.3, bump_mm=4.0), "within"),
+        (bumped_plane(-10.0), "flood"),  # most of the liver: the box is too large to label
     ]
     for surface, expected in edits:
         before = dict(counts)
@@ -75,19 +76,20 @@ def test_drag_edits_reuse_the_last_box_and_match_a_fresh_growth(shared_and_copy)
         if expected == "within":
             assert (hinted, flooded) == (1, 0)
         elif expected == "flood":
-            # The labelling of the old box is refused (the grown part reaches its faces).
+            # The labelling of the old box is refused (the grown part reaches its faces, or
+            # the box is more than half the liver's).
             assert (hinted, flooded) == (0, 1)
         # The analytic check: the liver voxels with centres beyond the flat plane.
         if surface is edits[0][0]:
             array = sitk.GetArrayViewFromImage(label)
             x = label.GetOrigin()[0] + label.GetSpacing()[0] * np.arange(label.GetSize()[0])
-            assert result.resected_voxels == int(((array >= 1) & (x[None, None, :] > 12.3)).sum())
+            assert result.resected_voxels == int(((array >= 1) & (x[None, None, :] > 30.3)).sum())
 
 
 def test_a_leak_is_found_with_the_reused_box_too(shared_and_copy):
     label, copy = shared_and_copy
-    resection_volumes(label, bumped_plane(12.3))  # a box to reuse
-    patch = bumped_plane(12.3, half_mm=20.0, resolution=21)  # its edge inside the liver
+    resection_volumes(label, bumped_plane(30.3))  # a box to reuse
+    patch = bumped_plane(30.3, half_mm=15.0, resolution=21)  # its edge inside the liver
     messages = []
     for image in (label, copy):
         with pytest.raises(ResectionLeakError) as error:
@@ -100,11 +102,17 @@ def test_two_tumours_on_one_side_grow_within_the_reused_box():
     case = phantom.ellipsoid_case(SEMI_AXES, tumours=TUMOURS, vessels=False)
     label = labelmaps.case_labelmap(case)
     copy = sitk.Image(label)
-    # A plane that keeps both tumours on its resected side, then a drag of it.
-    for surface in (bumped_plane(-45.0), bumped_plane(-45.0, bump_mm=-3.0)):
+    # A plane that keeps both tumours on its resected side, then drags of it (each
+    # orientation of the mesh): every growth after the first labels the reused box.
+    before = dict(labelmaps.growths)
+    surfaces = (bumped_plane(28.3), bumped_plane(28.3, bump_mm=-3.0), bumped_plane(29.0, bump_mm=2.0, centre=(10.0, 0.0)))
+    for surface in surfaces:
         flipped = polydata_from_arrays(*_reversed(surface))
         for mesh in (surface, flipped):
-            same_result(resection_volumes(label, mesh), resection_volumes(copy, mesh))
+            result = resection_volumes(label, mesh)
+            same_result(result, resection_volumes(copy, mesh))
+            assert len(result.seeds_used) == 2
+    assert labelmaps.growths["within the hint box"] - before["within the hint box"] == 2 * len(surfaces) - 1
 
 
 def _reversed(surface):

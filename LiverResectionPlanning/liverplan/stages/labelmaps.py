@@ -97,6 +97,7 @@ class _Regions:
         self.shape = work.shape
         self.image = None
         self.shared = shared
+        self.record = shared is not None  # the first growth of a call gives the next call's box
         self.tumour_flat = tumour_flat
 
     def grow(self, seed_flat: np.ndarray) -> np.ndarray:
@@ -110,10 +111,11 @@ class _Regions:
                 return grown
         growths["flood fill"] += 1
         grown = self._flood(seed_flat)
-        if self.shared is not None:
+        if self.record:
             box = _mask_box(grown.reshape(self.shape))
             if box is not None:
                 self.shared[("growth box", self.lower, self.upper)] = box
+        self.record = False
         return grown
 
     def _flood(self, seed_flat):
@@ -148,9 +150,15 @@ class _Regions:
         seeds = np.stack(np.unravel_index(seed_flat, self.shape), axis=1)
         if not np.all((seeds >= low) & (seeds < high)):
             return None
+        if np.prod(high - low) > _HINT_FRACTION * np.prod(self.shape):
+            return None  # no cheaper than the flood fill, and more memory
         box = tuple(slice(int(a), int(b)) for a, b in zip(low, high))
         part = self.work[box]
-        labels, _ = ndimage.label((part >= self.lower) & (part <= self.upper))
+        labels = np.empty(part.shape, np.uint16)  # 2 bytes a voxel: the call's peak stays the flood fill's
+        try:
+            ndimage.label((part >= self.lower) & (part <= self.upper), output=labels)
+        except RuntimeError:  # more than 65,535 pieces
+            return None
         chosen = np.unique(labels[tuple((seeds - low).T)])
         if chosen[0] == 0:
             return None  # a seed off the range: the flood fill decides
@@ -171,13 +179,18 @@ class _Regions:
                     return None
         grown = np.zeros(self.shape, bool)
         grown[box] = grown_part
-        found = _mask_box(grown_part)
-        self.shared[("growth box", self.lower, self.upper)] = (found[0] + low, found[1] + low)
+        if self.record:
+            found = _mask_box(grown_part)
+            self.shared[("growth box", self.lower, self.upper)] = (found[0] + low, found[1] + low)
+        self.record = False
         return grown.ravel()
 
 
 #: Voxels the box of the last growth is grown by for the next (a drag's step).
 _HINT_MARGIN = 8
+#: Largest hint box, as a fraction of the liver box: its labelling (2 bytes a voxel) and
+#: masks then need no more memory than the flood fill's image copy, output and mask.
+_HINT_FRACTION = 0.5
 #: How the growths of this process were answered (read by the tests).
 growths = {"within the hint box": 0, "flood fill": 0}
 
