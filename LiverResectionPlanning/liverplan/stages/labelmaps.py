@@ -4,8 +4,10 @@
 unchanged; for such a shared image the liver's bounding box (the "liver box" every
 volumetry works on) and the voxels read on it (liver flags, tumour ids, occupied blocks)
 are found once, not at every re-evaluation of an edited surface. Also the checks of a
-label image and of a tumour label image on its grid, and the tumour meshes voxelised on
-the box (kept while the mesh is unchanged).
+label image and of a tumour label image on its grid, the tumour meshes voxelised on the
+box (kept while the mesh is unchanged), and the growths through the liver minus a barrier
+(:class:`_Regions`: on a shared image, the last growth's box is reused when it provably
+holds the whole growth).
 
 Label convention (:mod:`liverplan.cases.case`): 0 background, ``liver_value`` (1) parenchyma,
 values above it tumours. Arrays are numpy's (k, j, i) order of the SimpleITK image.
