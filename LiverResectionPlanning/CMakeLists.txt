@@ -40,6 +40,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/kernels/efa.py
   liverplan/kernels/geometry.py
   liverplan/kernels/grids.py
+  liverplan/kernels/gridmesh.py
   liverplan/kernels/sides.py
   liverplan/kernels/validation.py
   liverplan/outputs/__init__.py

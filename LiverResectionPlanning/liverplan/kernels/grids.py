@@ -1,9 +1,9 @@
-"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks, grid meshes.
+"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks and repair.
 
-Shared by :mod:`liverplan.stages.filling` (the grid spanning a contour, METHOD.md section 3) and
-:mod:`liverplan.stages.surface` (triangle meshes of sampled surfaces). A grid is an array
-``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters ``(u_i, v_j)``; chart
-grids have k = 2 (or 3 with a height) coordinates, meshes k = 3.
+Used by :mod:`liverplan.stages.filling` (the grid spanning a contour, METHOD.md section 3).
+A grid is an array ``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters
+``(u_i, v_j)``; chart grids have k = 2 (or 3 with a height) coordinates. Triangle meshes
+of grids live in :mod:`liverplan.kernels.gridmesh` (re-exported here).
 
 References: S. A. Coons, *Surfaces for computer-aided design of space forms*, MIT 1967;
 J. F. Thompson, Z. U. A. Warsi, C. W. Mastin, *Numerical Grid Generation*, 1985, ch. 6
@@ -15,13 +15,18 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import vtk
+from scipy import ndimage
 from scipy.linalg import get_lapack_funcs
-from vtk.util import numpy_support
 
-from ..errors import InputError
 from .bspline import interpolate_grid
-from .geometry import polydata_from_arrays
+from .gridmesh import (  # noqa: F401  (the mesh functions' earlier home: grids.grid_mesh still works)
+    GRID_SHAPE_ARRAY,
+    grid_mesh,
+    grid_mesh_views,
+    grid_normals,
+    grid_tcoords,
+    grid_triangles,
+)
 
 __all__ = [
     "coons",
@@ -31,6 +36,8 @@ __all__ = [
     "corner_jacobians",
     "is_simple",
     "untangle",
+    "winslow_solve",
+    "repair_folds",
     "grid_triangles",
     "grid_tcoords",
     "grid_mesh",
@@ -38,14 +45,11 @@ __all__ = [
     "grid_normals",
 ]
 
-#: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
-#: excite oscillations on badly folded grids) and their limit on the fine grid: on the
-#: real contours whose cells still fold at a slit-like notch, the fold repair succeeded
-#: from 75 sweeps on (it failed on two of the 48 from 50); each sweep costs 0.2-0.7 ms.
-UNTANGLE_RELAXATION = 1.5
-UNTANGLE_MAX_SWEEPS = 100
-#: Name of the field data array of a grid mesh holding its (count_u, count_v).
-GRID_SHAPE_ARRAY = "GridShape"
+#: Cells of margin around a cluster of folded cells in the window whose Winslow equations
+#: are solved directly on the fine grid (step 3 of :func:`untangle`). On the 48 real
+#: contours of benchmarks/bench_filling.py, 4 left folds the repair could not undo on one
+#: of them; from 6 on every grid ended fold-free.
+WINDOW_MARGIN = 6
 
 
 def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -99,19 +103,18 @@ def folded_cells(flat: np.ndarray) -> int:
     is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
     first two coordinates are used.
     """
-    x, y = flat[..., 0], flat[..., 1]
-    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
-    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
-    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
-    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
-    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
-    positive = (
-        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
-        + (sign * (abx * bcy - aby * bcx) > 0)
-        + (sign * (dcx * bcy - dcy * bcx) > 0)
-        + (sign * (dcx * ady - dcy * adx) > 0)
-    )
-    return int(np.count_nonzero(positive < 3))
+    return int(np.count_nonzero(folded_mask(flat, orientation(flat))))
+
+
+def orientation(flat: np.ndarray) -> float:
+    """+1.0 when the boundary of the grid (n1, n2, k >= 2) runs counter-clockwise, else -1.0."""
+    x, y = ring(flat[..., :2]).T
+    return 1.0 if np.dot(x, np.roll(y, -1)) >= np.dot(np.roll(x, -1), y) else -1.0
+
+
+def folded_mask(flat: np.ndarray, sign: float) -> np.ndarray:
+    """(n1 - 1, n2 - 1) bool: the folded cells (see :func:`folded_cells`) of a grid of that orientation."""
+    return np.count_nonzero(corner_jacobians(flat, sign) > 0, axis=-1) < 3
 
 
 def is_simple(polygon: np.ndarray) -> bool:
@@ -156,9 +159,12 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
     2. The fine grid is the fine Coons patch plus the coarse correction (Winslow minus
        Coons, zero on the boundary) interpolated by cubic splines in (u, v): the
        boundary stays exactly on the curves, a planar chart stays planar.
-    3. Cells still folded (a notch narrower than the coarse cells) are smoothed by
-       Winslow sweeps on the fine grid (``_winslow_sweeps``). Any left at a slit-like
-       notch are for a local repair (``liverplan.stages.filling``).
+    3. Where cells still fold (a notch narrower than the coarse cells), the equations are
+       solved directly on the fine grid in a window around each cluster of folded cells
+       (``WINDOW_MARGIN`` cells wider on every side, its edges held), until no cell of
+       the window folds or the iteration converges.
+    4. Cells still folded at a slit-like notch, where even the discrete equations fold,
+       are repaired by moving their vertices (:func:`repair_folds`).
 
     Parameters
     ----------
@@ -175,7 +181,8 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
     (n1, n2, k) float64 ndarray
         The least folded grid reached (see :func:`folded_cells`). The first two
         coordinates drive the metric; further ones (a height) follow the same equations
-        and so become harmonic functions over the planar domain.
+        and so become harmonic functions over the planar domain (the repair moves the
+        first two only).
     """
     shape = (int(shape[0]), int(shape[1]))
     coarse_shape = (min(shape[0], WINSLOW_COARSE), min(shape[1], WINSLOW_COARSE))
@@ -188,8 +195,31 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
             solved - coarse, shape
         )
         flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = boundary_of(shape)
-    if folded_cells(flat):
-        flat = _winslow_sweeps(flat)
+    sign = orientation(flat)
+    folded = folded_mask(flat, sign)
+    if folded.any():
+        flat = _solve_windows(flat, folded, sign)
+        if folded_mask(flat, sign).any():
+            flat = repair_folds(flat)
+    return flat
+
+
+def _solve_windows(flat: np.ndarray, folded: np.ndarray, sign: float) -> np.ndarray:
+    """The grid with the Winslow equations solved in a window around each cluster of folded cells."""
+    flat = flat.copy()
+    grown = ndimage.binary_dilation(folded, structure=np.ones((3, 3), dtype=bool), iterations=WINDOW_MARGIN)
+    labels, _ = ndimage.label(grown)
+    for rows, columns in ndimage.find_objects(labels):
+        # Cells (i, j) to vertices (i .. i + 1, j .. j + 1); the window's edges stay.
+        window = (slice(rows.start, rows.stop + 1), slice(columns.start, columns.stop + 1))
+        part = flat[window]
+        # Points are numbered row by row: the band of the system is as wide as a row.
+        swap = part.shape[1] > part.shape[0]
+        # Transposed, the window runs the other way round.
+        solved = winslow_solve(
+            part.transpose(1, 0, 2) if swap else part, until_unfolded=-sign if swap else sign
+        )
+        flat[window] = solved.transpose(1, 0, 2) if swap else solved
     return flat
 
 
@@ -200,14 +230,21 @@ WINSLOW_TOLERANCE = 1e-4
 WINSLOW_MAX_STEPS = 40
 
 
-def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> np.ndarray:
+def winslow_solve(
+    flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE, until_unfolded: float | None = None
+) -> np.ndarray:
     """The discrete Winslow grid with the boundary of ``flat`` (n1, n2, k), by Picard iteration.
 
     Each step freezes the coefficients ``a, b, c`` (central differences, normalised by
     ``a + c``) at the current grid and solves the linear 9-point system of all interior
     points at once (one banded LU, every coordinate a right-hand side), until no point
     moves by more than ``tolerance`` times the grid's extent (or ``WINSLOW_MAX_STEPS``).
-    Meant for coarse grids (a few hundred points): the system's layout is cached per shape.
+    Meant for grids of up to about a thousand points (the band is ``n2 - 1`` wide): the
+    system's layout is cached per shape.
+
+    ``until_unfolded``: the orientation (+1 / -1) of a window of a larger grid; the
+    iteration then also stops at the first step after which no cell of it folds, or
+    when two steps have not reduced its folded cells.
     """
     n1, n2, k = flat.shape
     if n1 < 3 or n2 < 3:
@@ -221,6 +258,7 @@ def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> 
     band = np.zeros((3 * width + 1, len(interior)))
     (gbsv,) = get_lapack_funcs(("gbsv",), (band,))
     edge = np.zeros((len(interior), len(boundary)))
+    folds = []
     for _ in range(WINSLOW_MAX_STEPS):
         g = grid.reshape(n1, n2, k)
         u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
@@ -243,10 +281,16 @@ def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> 
         grid[interior] = solution
         if moved <= tolerance * extent:
             break
+        if until_unfolded is not None:
+            folds.append(int(np.count_nonzero(folded_mask(grid.reshape(n1, n2, k), until_unfolded))))
+            # Fold-free, or no fewer folds in two steps: a fold the discrete equations
+            # keep (a slit-like notch) is for the repair, converged or not.
+            if folds[-1] == 0 or (len(folds) > 2 and folds[-1] >= folds[-3]):
+                break
     return grid.reshape(n1, n2, k)
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=64)  # windows of the fine grid come in many shapes
 def _winslow_layout(n1: int, n2: int):
     """Where the 9 stencil weights of every interior point go: the banded matrix or the boundary's.
 
@@ -288,291 +332,117 @@ def corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
     return sign * np.stack(corners, axis=-1)
 
 
-#: Sweeps between fold and convergence checks of the Winslow iteration, and the largest
-#: movement of a point in the last sweep (relative to the grid's extent) at which it has
-#: converged: no later sweep would change the least folded state.
-UNTANGLE_CHECK_EVERY = 5
-UNTANGLE_TOLERANCE = 1e-5
+#: Rounds of the fold repair, and pattern-search steps per colour and round.
+REPAIR_ROUNDS = 18
+PATTERN_STEPS = 1
+#: The repair's candidate moves of a vertex: 8 directions on rings of shrinking radius,
+#: in units of the local grid step.
+_PATTERN = (
+    np.array([1.2, 0.6, 0.3, 0.15, 0.075, 0.03, 0.01])[:, None, None]
+    * np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)[None]
+).reshape(-1, 2)
 
 
-def _winslow_sweeps(flat: np.ndarray) -> np.ndarray:
-    """Winslow smoothing of a folded grid in its chart, boundary fixed (see fill_contour).
+def repair_folds(flat: np.ndarray, rounds: int = REPAIR_ROUNDS) -> np.ndarray:
+    """Move the interior vertices of folded cells until no cell folds (vectorised search).
 
-    The first two coordinates define the metric coefficients; every coordinate is updated
-    with them. Gauss-Seidel over four colours (``(i % 2, j % 2)``: no two points of a colour
-    share the 9-point stencil) with over-relaxation. Every ``UNTANGLE_CHECK_EVERY`` sweeps
-    folds are counted and the iteration's progress checked: it stops at the first
-    fold-free state, once converged (the last sweep moved no point by more than
-    ``UNTANGLE_TOLERANCE`` times the grid's extent: coarse levels cannot resolve a narrow
-    notch, so their folds never vanish, and sweeping on to the limit changed nothing), or
-    at ``UNTANGLE_MAX_SWEEPS``, and returns the least folded state seen. If the folds grow,
-    over-relaxation is dropped (it can excite an oscillation on badly folded grids).
+    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
+    2000): each vertex is placed where the worst of its four cells is best, measured by
+    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
+    and oriented, see :func:`folded_cells`). The vertices of folded cells (and, in the
+    second and third of every three rounds, one or two rings of their neighbours: a fold
+    squeezed between fixed vertices needs room made around it) are moved together, one
+    of four colours ``(i % 2, j % 2)`` at a time (two vertices of a colour share no cell,
+    so their moves are independent), each to the best of a pattern of candidate positions
+    around it: the mean of its four neighbours and points on rings of shrinking radius.
+    Moves are only kept when they improve; the least folded state is returned; the
+    boundary and further coordinates (a height) stay.
     """
-    grid = flat.transpose(2, 0, 1).copy()  # (k, n1, n2)
-    n1, n2 = grid.shape[1:]
-    extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
-    best, best_folds = grid.copy(), folded_cells(flat)
-    if best_folds == 0:
-        return flat
-    relaxation = UNTANGLE_RELAXATION
-    colours = []
-    for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
-        rows, columns = slice(1 + pi, n1 - 1, 2), slice(1 + pj, n2 - 1, 2)
-        colours.append(
-            (
-                rows,
-                columns,
-                slice(2 + pi, n1, 2),
-                slice(pi, n1 - 2, 2),
-                slice(2 + pj, n2, 2),
-                slice(pj, n2 - 2, 2),
-            )
-        )
-    for sweep in range(1, UNTANGLE_MAX_SWEEPS + 1):
-        check = sweep % UNTANGLE_CHECK_EVERY == 0
-        moved = 0.0
-        for rows, columns, east_rows, west_rows, north_columns, south_columns in colours:
-            east, west = grid[:, east_rows, columns], grid[:, west_rows, columns]
-            north, south = grid[:, rows, north_columns], grid[:, rows, south_columns]
-            ux, uy = east[0] - west[0], east[1] - west[1]
-            vx, vy = north[0] - south[0], north[1] - south[1]
-            a = vx * vx + vy * vy
-            b = ux * vx + uy * vy
-            c = ux * ux + uy * uy
-            twist = (
-                grid[:, east_rows, north_columns]
-                - grid[:, east_rows, south_columns]
-                - grid[:, west_rows, north_columns]
-                + grid[:, west_rows, south_columns]
-            )
-            # Central differences with unit spacing (the factors of 2 cancel in the ratio);
-            # a + c = 0 only where all four neighbours coincide.
-            scale = 2.0 * np.maximum(a + c, 1e-300)
-            centre = grid[:, rows, columns]
-            delta = relaxation * (
-                (a * (east + west) + c * (north + south) - 0.5 * b * twist) / scale - centre
-            )
-            centre += delta
-            if check and delta[0].size:  # a colour class is empty on grids with one interior line
-                moved = max(moved, float(np.abs(delta[:2]).max()))
-        if not check:
-            continue
-        folds = folded_cells(grid.transpose(1, 2, 0))
+    flat = flat.copy()
+    sign = orientation(flat)
+    n1, n2 = flat.shape[:2]
+    best, best_folds = flat.copy(), n1 * n2
+    offsets = np.arange(-1, 2)
+    for round_index in range(rounds):
+        folded = folded_mask(flat, sign)
+        folds = int(np.count_nonzero(folded))
         if folds < best_folds:
-            best, best_folds = grid.copy(), folds
-        elif folds > best_folds:
-            relaxation = 1.0
-        if best_folds == 0 or moved <= UNTANGLE_TOLERANCE * extent:
+            best, best_folds = flat.copy(), folds
+        if not folds:
             break
-    return best.transpose(1, 2, 0).copy()
+        touched = _dilate_cells(folded, 1 + round_index % 3)
+        touched[[0, -1], :] = False
+        touched[:, [0, -1]] = False  # boundary vertices stay on the contour
+        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
+            i, j = np.nonzero(touched[pi::2, pj::2])
+            if len(i) == 0:
+                continue
+            i, j = 2 * i + pi, 2 * j + pj
+            rows = i[:, None, None] + offsets[None, :, None]
+            columns = j[:, None, None] + offsets[None, None, :]
+            flat[i, j, :2] = _best_positions(flat[rows, columns, :2], sign)
+    if folded_cells(flat) < best_folds:
+        return flat
+    return best
 
 
-@lru_cache(maxsize=16)
-def grid_triangles(count_u: int, count_v: int) -> np.ndarray:
-    """Triangles of a ``count_u x count_v`` vertex grid (vertex ``i * count_v + j``), read-only.
+def _best_positions(patch: np.ndarray, sign: float) -> np.ndarray:
+    """New centres of 3 x 3 vertex patches (m, 3, 3, 2) after ``PATTERN_STEPS`` pattern-search steps.
 
-    Wound counter-clockwise in (u, v), so each triangle's right-hand normal follows
-    ``S_u x S_v``. Each quad a=(i, j), b=(i+1, j), c=(i+1, j+1), d=(i, j+1) is split along
-    the diagonal through the nearest patch corner: the corner cells of a patch spanning a
-    smooth contour have two nearly collinear boundary edges, and a triangle made of
-    those three boundary points would be a sliver of either orientation.
-
-    Returns
-    -------
-    (2 (count_u - 1) (count_v - 1), 3) int64 ndarray
+    Candidates of a step: the current centre, the mean of its four neighbours, and the
+    centre plus ``_PATTERN`` scaled by the local step. The score of a position is the
+    smallest, over the four cells around the centre, of the cell's second-smallest corner
+    Jacobian; the current centre wins ties, so a vertex only moves when its worst cell
+    improves. Every corner Jacobian is the cross product of two cell edges, affine in the
+    centre (where both edges end at it, its cross product with itself vanishes), so the
+    Jacobians are evaluated at the centre and for unit moves along x and y only, and
+    every candidate costs one small matrix product.
     """
-    i, j = np.meshgrid(np.arange(count_u - 1), np.arange(count_v - 1), indexing="ij")
-    a = i * count_v + j
-    b, c, d = a + count_v, a + count_v + 1, a + 1
-    through_ac = ((i < (count_u - 1) / 2) == (j < (count_v - 1) / 2))[..., None]
-    first = np.where(through_ac, np.stack([a, b, c], -1), np.stack([a, b, d], -1))
-    second = np.where(through_ac, np.stack([a, c, d], -1), np.stack([b, c, d], -1))
-    triangles = np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)]).astype(np.int64)
-    triangles.setflags(write=False)
-    return triangles
-
-
-@lru_cache(maxsize=16)
-def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
-    """``(u, v)`` of every vertex of a uniform ``count_u x count_v`` grid: (n, 2), read-only."""
-    u, v = np.meshgrid(np.linspace(0.0, 1.0, count_u), np.linspace(0.0, 1.0, count_v), indexing="ij")
-    tcoords = np.stack([u.ravel(), v.ravel()], axis=1)
-    tcoords.setflags(write=False)
-    return tcoords
-
-
-def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
-    """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
-
-    Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
-    :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
-    are allocated, not initialised. The field data array "GridShape" holds
-    ``(count_u, count_v)``.
-
-    Returns
-    -------
-    polydata : vtkPolyData
-    points : (count_u, count_v, 3) float64 ndarray
-    normals : (count_u, count_v, 3) float32 ndarray
-        Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
-    """
-    cells_template, tcoords_template = _mesh_templates(count_u, count_v)
-    polydata = vtk.vtkPolyData()
-    vtk_points, points = _new_vtk_array(count_u * count_v, 3)
-    polydata.SetPoints(vtk.vtkPoints())
-    polydata.GetPoints().SetData(vtk_points)
-    cells = vtk.vtkCellArray()
-    cells.DeepCopy(cells_template)
-    polydata.SetPolys(cells)
-    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
-    polydata.GetPointData().SetNormals(vtk_normals)
-    tcoords = vtk.vtkFloatArray()
-    tcoords.DeepCopy(tcoords_template)
-    polydata.GetPointData().SetTCoords(tcoords)
-    grid_shape = vtk.vtkIntArray()
-    grid_shape.SetName(GRID_SHAPE_ARRAY)
-    grid_shape.InsertNextValue(count_u)
-    grid_shape.InsertNextValue(count_v)
-    polydata.GetFieldData().AddArray(grid_shape)
-    shape = (count_u, count_v, 3)
-    return polydata, points.reshape(shape), normals.reshape(shape)
-
-
-def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
-    """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
-
-    The points are float64, the normals float32, as :func:`grid_mesh` makes them.
-
-    Lets a displayed mesh be updated in place (no allocation) after an edit.
-
-    Raises
-    ------
-    InputError
-        If the mesh is not a ``count_u x count_v`` grid mesh made by :func:`grid_mesh`.
-    """
-    points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
-    normals = polydata.GetPointData().GetNormals() if points is not None else None
-    recorded = polydata.GetFieldData().GetArray(GRID_SHAPE_ARRAY) if points is not None else None
-    count = count_u * count_v
-    if (
-        points is None
-        or recorded is None
-        or recorded.GetNumberOfTuples() != 2
-        or (recorded.GetValue(0), recorded.GetValue(1)) != (count_u, count_v)
-        or normals is None
-        or points.GetNumberOfPoints() != count
-        or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
-        or points.GetData().GetDataType() != vtk.VTK_DOUBLE
-        or normals.GetDataType() != vtk.VTK_FLOAT
-        or normals.GetNumberOfComponents() != 3
-    ):
-        raise InputError(
-            f"the mesh to update is not a {count_u} x {count_v} surface mesh made by mesh(): "
-            "mesh with the same resolution first, or leave 'into' out"
-        )
-    shape = (count_u, count_v, 3)
-    return (
-        numpy_support.vtk_to_numpy(points.GetData()).reshape(shape),
-        numpy_support.vtk_to_numpy(normals).reshape(shape),
+    centre = patch[:, 1, 1].copy()
+    step = 0.5 * (
+        np.linalg.norm(patch[:, 2, 1] - patch[:, 0, 1], axis=1)
+        + np.linalg.norm(patch[:, 1, 2] - patch[:, 1, 0], axis=1)
     )
-
-
-def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.ndarray) -> None:
-    """Unit vertex normals ``S_u x S_v / |S_u x S_v|`` of a grid mesh, written into ``out``.
-
-    Parameters
-    ----------
-    points : (R_u, R_v, 3) float ndarray
-        Grid vertices.
-    du, dv : (3, R_u, R_v) float ndarrays
-        Partial derivatives at the vertices, coordinate axis first.
-    out : (R_u, R_v, 3) float ndarray
-        Receives the normals.
-
-    Notes
-    -----
-    Where the analytic normal is undefined, or opposes the normal of the vertex's cell
-    on the boundary ring, the cell's normal is used: at the corners of a patch spanning
-    a smooth contour ``S_u`` and ``S_v`` are antiparallel, so there the analytic normal
-    has no reliable direction (corners always take their cell's).
-    """
-    normals = np.empty(du.shape)
-    normals[0] = du[1] * dv[2] - du[2] * dv[1]
-    normals[1] = du[2] * dv[0] - du[0] * dv[2]
-    normals[2] = du[0] * dv[1] - du[1] * dv[0]
-    length = np.sqrt(np.einsum("kij,kij->ij", normals, normals))
-    _repair_mesh_normals(points, normals, length)
-    np.divide(normals, length, out=out.transpose(2, 0, 1))
-
-
-def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.ndarray) -> None:
-    """Replace undefined or cell-contradicting vertex normals (in place) by their cell's.
-
-    ``points`` (R_u, R_v, 3); ``normals`` (3, R_u, R_v) not normalised; ``length`` their
-    norms, updated with them. The cell of vertex (i, j) is (min(i, R_u - 2), min(j, R_v - 2));
-    its normal is the cross product of its diagonals (the bilinear cell's normal at its
-    centre). Checked: the boundary ring, where a patch spanning a smooth contour
-    degenerates (its corners are always replaced), and vertices with a vanishing analytic
-    normal; inside, S_u x S_v is the surface's own normal.
-    """
-    i, j, replace_always = _boundary_ring(*points.shape[:2])
-    tiny = 1e-12 * max(float(length.max()), 1e-300)
-    if length.min() <= tiny:
-        degenerate_i, degenerate_j = np.nonzero(length <= tiny)
-        i, j = np.concatenate([i, degenerate_i]), np.concatenate([j, degenerate_j])
-        replace_always = np.concatenate([replace_always, np.ones(len(degenerate_i), dtype=bool)])
-    ci, cj = np.minimum(i, points.shape[0] - 2), np.minimum(j, points.shape[1] - 2)
-    cells = np.cross(points[ci + 1, cj + 1] - points[ci, cj], points[ci, cj + 1] - points[ci + 1, cj])
-    bad = replace_always | (np.einsum("ki,ik->i", normals[:, i, j], cells) <= 0.0)
-    normals[:, i[bad], j[bad]] = cells[bad].T
-    length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
-
-
-def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):
-    """A new VTK array (float64 by default) and a writeable numpy view of its memory (n, components)."""
-    array = kind()
-    array.SetNumberOfComponents(components)
-    array.SetNumberOfTuples(tuples)
-    if name:
-        array.SetName(name)
-    return array, numpy_support.vtk_to_numpy(array)
-
-
-@lru_cache(maxsize=16)
-def _mesh_templates(count_u: int, count_v: int):
-    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh.
-
-    The cells use 32-bit storage and the texture coordinates float32: half the memory a
-    new mesh has to fill (its cost is mostly first touches of fresh pages).
-    """
-    triangles = grid_triangles(count_u, count_v)
-    if count_u * count_v >= 2**31:
-        return polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys(), _tcoords(
-            count_u, count_v
+    neighbours = 0.25 * (patch[:, 0, 1] + patch[:, 2, 1] + patch[:, 1, 0] + patch[:, 1, 2])
+    moved = np.broadcast_to(patch[:, None], (len(patch), 3, 3, 3, 2)).copy()
+    moved[:, 1, 1, 1, 0] += 1.0
+    moved[:, 2, 1, 1, 1] += 1.0
+    jacobians = corner_jacobians(moved, sign).reshape(len(patch), 3, 16)
+    at_centre = jacobians[:, 0]  # (m, 16): 4 cells x 4 corners
+    slopes = jacobians[:, 1:] - at_centre[:, None]  # (m, 2, 16): change per unit move in x, y
+    pattern = step[:, None, None] * _PATTERN[None]  # (m, C, 2)
+    start = patch[:, 1, 1]
+    for _ in range(PATTERN_STEPS):
+        candidates = np.concatenate([centre[:, None], neighbours[:, None], centre[:, None] + pattern], axis=1)
+        shift = candidates - start[:, None]
+        values = (
+            at_centre[:, None] + shift[..., :1] * slopes[:, None, 0] + shift[..., 1:] * slopes[:, None, 1]
         )
-    cells = vtk.vtkCellArray()
-    offsets = np.arange(0, triangles.size + 1, 3, dtype=np.int32)
-    cells.SetData(
-        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=vtk.VTK_TYPE_INT32),
-        numpy_support.numpy_to_vtk(
-            triangles.ravel().astype(np.int32), deep=True, array_type=vtk.VTK_TYPE_INT32
-        ),
-    )
-    return cells, _tcoords(count_u, count_v)
+        score = _second_smallest(values.reshape(values.shape[:2] + (4, 4))).min(axis=-1)  # (m, C + 2)
+        best = np.argmax(score, axis=1)  # the first maximum: the current centre on ties
+        centre = candidates[np.arange(len(patch)), best]
+    return centre
 
 
-def _tcoords(count_u: int, count_v: int) -> vtk.vtkFloatArray:
-    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v).astype(np.float32), deep=True)
-    tcoords.SetName("TCoords")
-    return tcoords
+def _second_smallest(values: np.ndarray) -> np.ndarray:
+    """The second-smallest of the 4 values along the last axis (a sorting network, no sort)."""
+    a, b, c, d = values[..., 0], values[..., 1], values[..., 2], values[..., 3]
+    low_ab, low_cd = np.minimum(a, b), np.minimum(c, d)
+    return np.minimum(np.maximum(low_ab, low_cd), np.minimum(np.maximum(a, b), np.maximum(c, d)))
 
 
-@lru_cache(maxsize=16)
-def _boundary_ring(count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Indices (i, j) of the boundary vertices of a grid, and which of them are corners."""
-    ring = np.zeros((count_u, count_v), dtype=bool)
-    ring[[0, -1], :] = True
-    ring[:, [0, -1]] = True
-    i, j = np.nonzero(ring)
-    corner = ((i == 0) | (i == count_u - 1)) & ((j == 0) | (j == count_v - 1))
-    return i, j, corner
+def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
+    """Vertices (n1, n2) within ``grow - 1`` vertex rings of the given cells (n1 - 1, n2 - 1)."""
+    n1, n2 = cells.shape[0] + 1, cells.shape[1] + 1
+    vertices = np.zeros((n1, n2), dtype=bool)
+    for a in (0, 1):
+        for b in (0, 1):
+            vertices[a : n1 - 1 + a, b : n2 - 1 + b] |= cells
+    for _ in range(grow - 1):
+        grown = vertices.copy()
+        grown[1:] |= vertices[:-1]
+        grown[:-1] |= vertices[1:]
+        grown[:, 1:] |= vertices[:, :-1]
+        grown[:, :-1] |= vertices[:, 1:]
+        vertices = grown
+    return vertices

@@ -213,7 +213,8 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
        Winslow's equations ``a x_uu - 2 b x_uv + c x_vv = 0`` with the boundary fixed
        (:func:`liverplan.kernels.grids.untangle`: Thompson, Warsi & Mastin, *Numerical Grid
        Generation*, 1985, ch. 6; solved directly on a coarse grid, transferred to the fine
-       one by cubic splines, fine sweeps where cells still fold); the height above the
+       one by cubic splines, solved directly again in a window of the fine grid around
+       each cluster of cells that still fold); the height above the
        plane follows the same equations, so it becomes harmonic over the planar domain.
        The continuous Winslow map never folds; cells still folded at a slit-like notch
        are repaired by local optimisation of their vertices. Any fold
@@ -279,9 +280,6 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     if folded and grids.is_simple(grids.ring(flat[..., :2])):
         flat = grids.untangle(lambda grid_shape: boundary(grid_shape)[1], (n1, n2), start=flat)
         folded, untangled = grids.folded_cells(flat), True
-        if folded:  # cells at a slit-like notch, where the discrete equations fold too
-            flat = _repair_folds(flat)
-            folded = grids.folded_cells(flat)
     if folded:
         logger.warning(
             "the filled grid still has %d folded cells (of %d) near a sharp notch of the contour; "
@@ -452,96 +450,3 @@ def _boundary_curve(arc: np.ndarray):
         return samples
 
     return sample
-
-
-#: Pattern-search steps per colour and round of the fold repair.
-PATTERN_STEPS = 4
-
-
-def _repair_folds(flat: np.ndarray, rounds: int = 18) -> np.ndarray:
-    """Move the interior vertices of folded cells until no cell folds (vectorised search).
-
-    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
-    2000): each vertex is placed where the worst of its four cells is best, measured by
-    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
-    and oriented, see :func:`liverplan.kernels.grids.folded_cells`). The vertices of folded cells (and, in the
-    second and third of every three rounds, one or two rings of their neighbours: a fold
-    squeezed between fixed vertices needs room made around it) are moved together, one of four colours
-    ``(i % 2, j % 2)`` at a time (two vertices of a colour share no cell, so their moves
-    are independent), each to the best of a pattern of candidate positions around it:
-    the mean of its four neighbours and points on rings of shrinking radius. Moves are
-    only kept when they improve; the least folded state is returned; further coordinates
-    (a height) stay.
-    """
-    flat = flat.copy()
-    sign = 1.0 if grids.signed_area(grids.ring(flat[..., :2])) >= 0 else -1.0
-    n1, n2 = flat.shape[:2]
-    angles = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
-    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    radii = np.array([1.2, 0.6, 0.3, 0.15, 0.075, 0.03, 0.01])
-    pattern = (radii[:, None, None] * directions[None]).reshape(-1, 2)  # (56, 2), in units of the local step
-    best, best_folds = flat.copy(), n1 * n2
-    for round_index in range(rounds):
-        jacobians = grids.corner_jacobians(flat, sign)
-        folded = np.count_nonzero(jacobians > 0, axis=-1) < 3
-        folds = int(np.count_nonzero(folded))
-        if folds < best_folds:
-            best, best_folds = flat.copy(), folds
-        if not folds:
-            break
-        touched = _dilate_cells(folded, 1 + round_index % 3)
-        touched[[0, -1], :] = False
-        touched[:, [0, -1]] = False  # boundary vertices stay on the contour
-        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
-            i, j = np.nonzero(touched[pi::2, pj::2])
-            if len(i) == 0:
-                continue
-            i, j = 2 * i + pi, 2 * j + pj
-            rows = i[:, None, None] + np.arange(-1, 2)[None, :, None]
-            columns = j[:, None, None] + np.arange(-1, 2)[None, None, :]
-            for _ in range(PATTERN_STEPS):
-                flat[i, j, :2] = _best_position(flat[rows, columns, :2], sign, pattern)
-    if grids.folded_cells(flat) < best_folds:
-        return flat
-    return best
-
-
-def _best_position(patch: np.ndarray, sign: float, pattern: np.ndarray) -> np.ndarray:
-    """Best of the candidate positions of the centres of 3 x 3 vertex patches (m, 3, 3, 2).
-
-    Candidates: the current centre, the mean of its four neighbours, and the centre plus
-    ``pattern`` (C, 2) scaled by the local step. The score of a position is the smallest,
-    over the four cells around the centre, of the cell's second-smallest corner Jacobian;
-    the current centre wins ties, so a vertex only moves when its worst cell improves.
-    """
-    centre = patch[:, 1, 1]
-    step = 0.5 * (
-        np.linalg.norm(patch[:, 2, 1] - patch[:, 0, 1], axis=1)
-        + np.linalg.norm(patch[:, 1, 2] - patch[:, 1, 0], axis=1)
-    )
-    neighbours = 0.25 * (patch[:, 0, 1] + patch[:, 2, 1] + patch[:, 1, 0] + patch[:, 1, 2])
-    candidates = np.concatenate(
-        [centre[:, None], neighbours[:, None], centre[:, None] + step[:, None, None] * pattern[None]], axis=1
-    )  # (m, C + 2, 2)
-    trial = np.broadcast_to(patch[:, None], (len(patch), candidates.shape[1], 3, 3, 2)).copy()
-    trial[:, :, 1, 1] = candidates
-    score = np.sort(grids.corner_jacobians(trial, sign), axis=-1)[..., 1].min(axis=(-1, -2))  # (m, C + 2)
-    best = np.argmax(score, axis=1)  # the first maximum: the current centre on ties
-    return candidates[np.arange(len(patch)), best]
-
-
-def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
-    """Vertices (n1, n2) within ``grow - 1`` vertex rings of the given cells (n1 - 1, n2 - 1)."""
-    n1, n2 = cells.shape[0] + 1, cells.shape[1] + 1
-    vertices = np.zeros((n1, n2), dtype=bool)
-    for a in (0, 1):
-        for b in (0, 1):
-            vertices[a : n1 - 1 + a, b : n2 - 1 + b] |= cells
-    for _ in range(grow - 1):
-        grown = vertices.copy()
-        grown[1:] |= vertices[:-1]
-        grown[:-1] |= vertices[1:]
-        grown[:, 1:] |= vertices[:, :-1]
-        grown[:, :-1] |= vertices[:, 1:]
-        vertices = grown
-    return vertices
