@@ -38,6 +38,7 @@ __all__ = [
     "grid_and_params",
     "single_threaded_blas",
     "interpolate_grid",
+    "sample_interpolants",
 ]
 
 _BLAS_CONTROLLER = []
@@ -385,3 +386,125 @@ def _interpolation_matrix(coarse: int, fine: int) -> np.ndarray:
     matrix = make_interp_spline(knots, np.eye(coarse), k=min(3, coarse - 1))(np.linspace(0.0, 1.0, fine))
     matrix.setflags(write=False)
     return matrix
+
+
+def sample_interpolants(curves: list[np.ndarray], counts: tuple[int, ...], *, degree: int = 3) -> list:
+    """Interpolating B-splines of several polylines, each sampled at uniform parameters.
+
+    Every polyline gets the curve of :func:`liverplan.stages.filling.bspline_curve`:
+    chord-length parameters (eq. 9.5), a clamped knot vector by de Boor's averaging
+    (eq. 9.8), collocation at the parameters (NURBS Book section 9.2.1). All curves are
+    solved together: their basis functions come from one vectorised Cox-de Boor
+    recursion (NURBS Book algorithm A2.2) over every parameter of every curve, their
+    collocation systems form one block-diagonal solve, and every sample is one row of a
+    single evaluation matrix (a few numpy calls whatever the number of curves).
+
+    Parameters
+    ----------
+    curves : list of (n_k, d) float ndarrays
+        Ordered points of each curve (no repeated consecutive points), each
+        ``n_k >= degree + 1``.
+    counts : tuple of int
+        Sample counts: each curve is sampled at ``linspace(0, 1, count)`` for each count.
+    degree : int
+        Spline degree p >= 1.
+
+    Returns
+    -------
+    list (one per curve) of lists (one per count) of (count, d) float64 ndarrays
+        The first and last sample of every curve are its end points exactly.
+    """
+    sizes = np.array([len(c) for c in curves])
+    if sizes.min() < degree + 1:
+        raise InputError(f"sample_interpolants: every curve needs {degree + 1} points for degree {degree}")
+    number = len(curves)
+    points = np.concatenate(curves)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    # Chord-length parameters of every curve at once (eq. 9.5).
+    chords = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    chords[starts[1:-1] - 1] = 0.0  # the step from one curve to the next is no chord
+    totals = np.add.reduceat(chords, starts[:-1])
+    if np.any(
+        chords[np.delete(np.arange(len(chords)), starts[1:-1] - 1)] <= 1e-12 * np.repeat(totals, sizes - 1)
+    ):
+        raise InputError(
+            "a curve has repeated consecutive points (zero-length segments): remove duplicates first"
+        )
+    arc = np.concatenate([[0.0], np.cumsum(chords)])
+    curve_of_point = np.repeat(np.arange(number), sizes)
+    params = (arc - arc[starts[:-1]][curve_of_point]) / totals[curve_of_point]
+    params[starts[1:] - 1] = 1.0
+    # Averaging knots (eq. 9.8), curve k shifted onto [2k, 2k + 1] of one concatenated
+    # knot vector, so one search finds every span.
+    shift = 2.0 * np.arange(number)
+    means = np.concatenate([[0.0], np.cumsum(params + shift[curve_of_point])])
+    window = (means[degree:] - means[:-degree]) / degree  # mean of params[i .. i + degree - 1]
+    knots = np.concatenate(
+        [
+            np.concatenate(
+                [np.full(degree + 1, a), window[start + 1 : stop - degree], np.full(degree + 1, a + 1.0)]
+            )
+            for a, start, stop in zip(shift, starts[:-1], starts[1:])
+        ]
+    )
+    knot_start = starts[:-1] + np.arange(number) * (degree + 1)
+    samples = np.concatenate([np.linspace(0.0, 1.0, count) for count in counts])
+    curve_of_row = np.concatenate([curve_of_point, np.repeat(np.arange(number), len(samples))])
+    t = np.concatenate([params, np.tile(samples, number)]) + shift[curve_of_row]
+    first, values = _basis_rows(
+        t, knots, degree, knot_start[curve_of_row], knot_start[curve_of_row] + sizes[curve_of_row]
+    )
+    # Curve k's control points are the padded block k: one batched solve of every
+    # collocation system (identity rows and columns pad the smaller ones).
+    width = int(sizes.max())
+    local = (first - knot_start[curve_of_row])[:, None] + np.arange(degree + 1)
+    local_row = np.concatenate(
+        [np.arange(len(params)) - starts[curve_of_point], np.tile(np.arange(len(samples)), number)]
+    )
+    collocation = np.zeros((number, width, width))
+    collocation[:] = np.eye(width)
+    rows = len(params)
+    collocation[curve_of_point, local_row[:rows], :] = 0.0
+    np.add.at(collocation, (curve_of_point[:, None], local_row[:rows, None], local[:rows]), values[:rows])
+    rhs = np.zeros((number, width, points.shape[1]))
+    rhs[curve_of_point, local_row[:rows]] = points
+    control = np.linalg.solve(collocation, rhs)
+    evaluation = np.zeros((number, len(samples), width))
+    evaluation[curve_of_row[rows:, None], local_row[rows:, None], local[rows:]] = values[rows:]
+    sampled = np.matmul(evaluation, control)
+    ends = np.cumsum(counts)[:-1]
+    result = []
+    for curve, values_k in zip(curves, sampled):
+        parts = np.split(values_k, ends)
+        for part in parts:
+            part[0], part[-1] = curve[0], curve[-1]
+        result.append(parts)
+    return result
+
+
+def _basis_rows(t, knots, degree, first_knot, stop_span):
+    """Non-zero B-spline basis values at each parameter (NURBS Book algorithm A2.2, vectorised).
+
+    ``t`` (m,) parameters, ``knots`` the knot vector(s), ``first_knot`` (m,) the index of
+    each parameter's own first knot and ``stop_span`` (m,) that index plus its number of
+    control points. Returns the index (in ``knots``, relative to ``first_knot`` it is the
+    first control point) of the first non-zero function, minus ``first_knot`` plus
+    ``first_knot``, i.e. ``span - degree``, and the (m, degree + 1) values.
+    """
+    span = np.searchsorted(knots, t, side="right") - 1
+    # The end parameter of a clamped curve belongs to its last non-empty span.
+    span = np.clip(span, first_knot + degree, stop_span - 1)
+    values = np.zeros((len(t), degree + 1))
+    values[:, 0] = 1.0
+    left = np.empty((len(t), degree + 1))
+    right = np.empty((len(t), degree + 1))
+    for j in range(1, degree + 1):
+        left[:, j] = t - knots[span + 1 - j]
+        right[:, j] = knots[span + j] - t
+        saved = np.zeros(len(t))
+        for r in range(j):
+            temp = values[:, r] / (right[:, r + 1] + left[:, j - r])
+            values[:, r] = saved + right[:, r + 1] * temp
+            saved = left[:, j - r] * temp
+        values[:, j] = saved
+    return span - degree, values

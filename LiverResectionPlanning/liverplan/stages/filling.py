@@ -32,7 +32,7 @@ from scipy.interpolate import BSpline, make_interp_spline
 
 from ..errors import InputError
 from ..kernels import grids
-from ..kernels.bspline import averaging_knots, chord_length_params, int_pair
+from ..kernels.bspline import averaging_knots, chord_length_params, int_pair, sample_interpolants
 from ..kernels.geometry import as_points
 
 __all__ = ["FilledGrid", "Sphere", "bspline_curve", "fill_contour", "MIN_CONTOUR_POINTS"]
@@ -256,22 +256,30 @@ def fill_contour(contour_points, *, shape=(50, 50), conform: Sphere | None = Non
     corners = _split_corners(points, chart.forward(points)[:, :2])
     arcs = [_arc(points, corners[k], corners[(k + 1) % 4]) for k in range(4)]
     # Boundary curves c0 (v = 0, corner 0 -> 1), d1 (u = 1, 1 -> 2), c1 (v = 1, 3 -> 2), d0 (u = 0, 0 -> 3).
-    curves = [_boundary_curve(arc) for arc in (arcs[0], arcs[2][::-1], arcs[3][::-1], arcs[1])]
-
-    sampled = {}
+    boundary_arcs = (arcs[0], arcs[2][::-1], arcs[3][::-1], arcs[1])
+    # The final shape and the coarse one untangling starts from, sampled together: one
+    # solve for the four curves, one projection and one chart transform for all samples.
+    shapes = [(n1, n2), tuple(min(n, grids.WINSLOW_COARSE) for n in (n1, n2))]
+    counts = sorted({n for grid_shape in shapes for n in grid_shape})
+    if min(len(arc) for arc in boundary_arcs) > 3:
+        per_curve = sample_interpolants(list(boundary_arcs), tuple(counts))
+    else:  # an arc of three points or fewer: a lower degree for it (rare: 8 to 11 points)
+        params = [np.linspace(0.0, 1.0, n) for n in counts]
+        per_curve = [[curve(t) for t in params] for curve in map(_boundary_curve, boundary_arcs)]
+    pieces = [per_curve[k][counts.index(grid_shape[k // 2])] for grid_shape in shapes for k in range(4)]
+    joined = np.concatenate(pieces)
+    if conform is not None:
+        joined = conform.project(joined)
+    ends = np.cumsum([len(piece) for piece in pieces])[:-1]
+    split_3d, split_flat = np.split(joined, ends), np.split(chart.forward(joined), ends)
+    sampled = {
+        grid_shape: (split_3d[4 * k : 4 * k + 4], split_flat[4 * k : 4 * k + 4])
+        for k, grid_shape in enumerate(shapes)
+    }
 
     def boundary(grid_shape):
         """3D boundary samples (c0, c1, d0, d1) of a grid of that shape, and their chart coordinates."""
-        key = (int(grid_shape[0]), int(grid_shape[1]))
-        if key not in sampled:  # untangling asks for the final shape again: sample once
-            samples = [curve(np.linspace(0.0, 1.0, key[axis])) for curve, axis in zip(curves, (0, 0, 1, 1))]
-            # One projection and one chart transform for all four curves.
-            joined = np.concatenate(samples)
-            if conform is not None:
-                joined = conform.project(joined)
-            ends = np.cumsum([key[0], key[0], key[1]])
-            sampled[key] = np.split(joined, ends), np.split(chart.forward(joined), ends)
-        return sampled[key]
+        return sampled[(int(grid_shape[0]), int(grid_shape[1]))]
 
     samples, flat_boundary = boundary((n1, n2))
     flat = grids.coons(*flat_boundary)
