@@ -69,16 +69,20 @@ def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.
     -------
     (n1, n2, k) float64 ndarray whose boundary rows and columns are the curves exactly.
     """
-    u = np.linspace(0.0, 1.0, len(c0))[:, None, None]
-    v = np.linspace(0.0, 1.0, len(d0))[None, :, None]
+    n1, n2 = len(c0), len(d0)
+    u, v = np.linspace(0.0, 1.0, n1), np.linspace(0.0, 1.0, n2)
+    # Per coordinate, a sum of six outer products: one (k, n1, 6) @ (k, 6, n2) product.
+    left = np.empty((c0.shape[1], n1, 6))
+    left[:, :, 0], left[:, :, 1] = c0.T, c1.T
+    left[:, :, 2] = left[:, :, 4] = 1.0 - u
+    left[:, :, 3] = left[:, :, 5] = u
+    right = np.empty((c0.shape[1], 6, n2))
+    right[:, 0], right[:, 1] = 1.0 - v, v
+    right[:, 2], right[:, 3] = d0.T, d1.T
     p00, p10, p01, p11 = c0[0], c0[-1], c1[0], c1[-1]
-    grid = (
-        (1.0 - v) * c0[:, None]
-        + v * c1[:, None]
-        + (1.0 - u) * d0[None, :]
-        + u * d1[None, :]
-        - ((1.0 - u) * (1.0 - v) * p00 + u * (1.0 - v) * p10 + (1.0 - u) * v * p01 + u * v * p11)
-    )
+    right[:, 4] = -(np.outer(p00, 1.0 - v) + np.outer(p01, v))
+    right[:, 5] = -(np.outer(p10, 1.0 - v) + np.outer(p11, v))
+    grid = np.matmul(left, right).transpose(1, 2, 0).copy()
     grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
     return grid
 
@@ -113,26 +117,48 @@ def orientation(flat: np.ndarray) -> float:
 
 
 def folded_mask(flat: np.ndarray, sign: float) -> np.ndarray:
-    """(n1 - 1, n2 - 1) bool: the folded cells (see :func:`folded_cells`) of a grid of that orientation."""
-    return np.count_nonzero(corner_jacobians(flat, sign) > 0, axis=-1) < 3
+    """(n1 - 1, n2 - 1) bool: the folded cells (see :func:`folded_cells`) of a grid of that orientation.
+
+    The corners of :func:`corner_jacobians`; the edges along u and along v are each one
+    difference of the grid, shared by the cells on either side.
+    """
+    x, y = flat[..., 0], flat[..., 1]
+    if sign < 0:
+        x, y = y, x  # swapping the coordinates reverses every cross product
+    ux, uy = x[1:] - x[:-1], y[1:] - y[:-1]  # (n1 - 1, n2): ab, and dc one column on
+    vx, vy = x[:, 1:] - x[:, :-1], y[:, 1:] - y[:, :-1]  # (n1, n2 - 1): ad, and bc one row on
+    abx, aby, dcx, dcy = ux[:, :-1], uy[:, :-1], ux[:, 1:], uy[:, 1:]
+    adx, ady, bcx, bcy = vx[:-1], vy[:-1], vx[1:], vy[1:]
+    positive = (abx * ady > aby * adx).view(np.int8)
+    positive += abx * bcy > aby * bcx
+    positive += dcx * bcy > dcy * bcx
+    positive += dcx * ady > dcy * adx
+    return positive < 3
 
 
 def is_simple(polygon: np.ndarray) -> bool:
     """True when no two non-adjacent edges of the closed 2D polygon intersect.
 
     Only pairs of edges whose bounding boxes overlap are tested exactly (orientation
-    signs); the box test is one broadcast comparison of all pairs.
+    signs). The pairs come from a sweep along x: with the edges sorted by the low end of
+    their x range, edge a overlaps in x exactly the later edges whose low end is at most
+    its high end, a contiguous run of the sorted order (closed boxes: touching edges are
+    tested too).
     """
     start = polygon[:, :2]
     end = np.roll(start, -1, axis=0)
     low, high = np.minimum(start, end), np.maximum(start, end)
     count = len(polygon)
-    (x_low, y_low), (x_high, y_high) = low.T, high.T
-    # (count, count), closed boxes: touching edges are tested too.
-    overlap = (x_low[:, None] <= x_high) & (x_low <= x_high[:, None])
-    overlap &= (y_low[:, None] <= y_high) & (y_low <= y_high[:, None])
-    i, j = np.nonzero(np.triu(overlap, k=2))
-    keep = ~((i == 0) & (j == count - 1))
+    order = np.argsort(low[:, 0], kind="stable")
+    sorted_low = low[order, 0]
+    stop = np.searchsorted(sorted_low, high[order, 0], side="right")
+    runs = np.maximum(stop - np.arange(1, count + 1), 0)
+    first = np.repeat(np.arange(count), runs)
+    second = first + 1 + np.arange(int(runs.sum())) - np.repeat(np.cumsum(runs) - runs, runs)
+    i, j = order[first], order[second]
+    gap = np.abs(i - j)
+    keep = (gap > 1) & (gap < count - 1)  # neighbours share an end point
+    keep &= (low[i, 1] <= high[j, 1]) & (low[j, 1] <= high[i, 1])
     i, j = i[keep], j[keep]
 
     def orient(a, b, c):
@@ -252,37 +278,46 @@ def winslow_solve(
     layout = _winslow_layout(n1, n2)
     band_from, band_to, edge_from, edge_to, interior, boundary, width = layout
     grid = flat.reshape(n1 * n2, k).copy()
+    g = grid.reshape(n1, n2, k)
     extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
+    limit = tolerance * extent
+    held = grid[boundary]  # the boundary never moves
     values = np.empty((9, n1 - 2, n2 - 2))
+    values[0] = -2.0
+    flat_values = values.reshape(-1)
     # LAPACK band storage with ``width`` extra rows on top for the LU's fill-in.
     band = np.zeros((3 * width + 1, len(interior)))
+    band_flat = band.reshape(-1)
     (gbsv,) = get_lapack_funcs(("gbsv",), (band,))
     edge = np.zeros((len(interior), len(boundary)))
+    edge_flat = edge.reshape(-1)
     folds = []
     for _ in range(WINSLOW_MAX_STEPS):
-        g = grid.reshape(n1, n2, k)
         u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
         v = g[1:-1, 2:, :2] - g[1:-1, :-2, :2]
         a = np.einsum("ijk,ijk->ij", v, v)
         c = np.einsum("ijk,ijk->ij", u, u)
-        scale = np.maximum(a + c, 1e-300)
-        values[0] = -2.0
-        values[1] = values[2] = a / scale
-        values[3] = values[4] = c / scale
-        values[5] = values[6] = -0.5 * np.einsum("ijk,ijk->ij", u, v) / scale
-        values[7] = values[8] = -values[5]
-        flat_values = values.ravel()
-        band.flat[band_to] = flat_values[band_from]
-        edge.flat[edge_to] = flat_values[edge_from]
-        _, _, solution, info = gbsv(width, width, band, -(edge @ grid[boundary]))
+        inverse = 1.0 / np.maximum(a + c, 1e-300)
+        np.multiply(a, inverse, out=values[1])
+        values[2] = values[1]
+        np.multiply(c, inverse, out=values[3])
+        values[4] = values[3]
+        np.multiply(np.einsum("ijk,ijk->ij", u, v), -0.5 * inverse, out=values[5])
+        values[6] = values[5]
+        np.negative(values[5], out=values[7])
+        values[8] = values[7]
+        band_flat[band_to] = flat_values[band_from]
+        edge_flat[edge_to] = flat_values[edge_from]
+        _, _, solution, info = gbsv(width, width, band, edge @ held, overwrite_b=True)
         if info != 0:  # a singular frozen system (all points of a stencil coincide)
             break
+        solution = -solution  # the system is A x = -E b
         moved = float(np.abs(solution[:, :2] - grid[interior, :2]).max())
         grid[interior] = solution
-        if moved <= tolerance * extent:
+        if moved <= limit:
             break
         if until_unfolded is not None:
-            folds.append(int(np.count_nonzero(folded_mask(grid.reshape(n1, n2, k), until_unfolded))))
+            folds.append(int(np.count_nonzero(folded_mask(g, until_unfolded))))
             # Fold-free, or no fewer folds in two steps: a fold the discrete equations
             # keep (a slit-like notch) is for the repair, converged or not.
             if folds[-1] == 0 or (len(folds) > 2 and folds[-1] >= folds[-3]):
