@@ -32,6 +32,7 @@ __all__ = [
     "basis_matrix",
     "validate_knots",
     "full_rank_lstsq",
+    "full_rank_pinv",
     "separable_lstsq",
     "int_pair",
     "evaluation_params",
@@ -264,6 +265,26 @@ def full_rank_lstsq(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
             "use distinct parameters or fewer control points"
         )
     return solution
+
+
+def full_rank_pinv(matrix: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse (n, m) of an (m, n) matrix of full column rank, from its SVD.
+
+    The rank test is that of :func:`full_rank_lstsq` (``numpy.linalg.lstsq`` with
+    ``rcond=None``: singular values above ``max(m, n) * eps`` times the largest).
+
+    Raises
+    ------
+    InputError
+        If ``matrix`` does not have full column rank (see :func:`full_rank_lstsq`).
+    """
+    left, singular, right = np.linalg.svd(matrix, full_matrices=False)
+    if np.count_nonzero(singular > max(matrix.shape) * np.finfo(float).eps * singular[0]) < matrix.shape[1]:
+        raise InputError(
+            "the grid parameters do not determine every control point (rank-deficient least squares): "
+            "use distinct parameters or fewer control points"
+        )
+    return (right.T / singular) @ left.T
 
 
 def separable_lstsq(points: np.ndarray, bu: np.ndarray, bv: np.ndarray) -> np.ndarray:

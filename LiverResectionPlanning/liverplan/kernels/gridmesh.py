@@ -23,6 +23,7 @@ __all__ = [
     "grid_mesh",
     "grid_mesh_views",
     "grid_normals",
+    "unit_grid_normals",
     "GRID_SHAPE_ARRAY",
 ]
 
@@ -67,10 +68,11 @@ def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
 def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
     """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
 
-    Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
-    :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
-    are allocated, not initialised. The field data array "GridShape" holds
-    ``(count_u, count_v)``.
+    The triangles (:func:`grid_triangles`) and the texture coordinates ("TCoords",
+    ``(u, v)`` of :func:`grid_tcoords`) do not depend on the surface: they are built once
+    per resolution and shared by every mesh of that resolution (treat them as read-only;
+    a ``DeepCopy`` of the mesh gives it its own). Points and "Normals" are new arrays,
+    allocated, not initialised. The field data array "GridShape" holds ``(count_u, count_v)``.
 
     Returns
     -------
@@ -79,18 +81,14 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
     normals : (count_u, count_v, 3) float32 ndarray
         Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
     """
-    cells_template, tcoords_template = _mesh_templates(count_u, count_v)
+    cells, tcoords = _mesh_templates(count_u, count_v)
     polydata = vtk.vtkPolyData()
     vtk_points, points = _new_vtk_array(count_u * count_v, 3)
     polydata.SetPoints(vtk.vtkPoints())
     polydata.GetPoints().SetData(vtk_points)
-    cells = vtk.vtkCellArray()
-    cells.DeepCopy(cells_template)
     polydata.SetPolys(cells)
     vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
     polydata.GetPointData().SetNormals(vtk_normals)
-    tcoords = vtk.vtkFloatArray()
-    tcoords.DeepCopy(tcoords_template)
     polydata.GetPointData().SetTCoords(tcoords)
     grid_shape = vtk.vtkIntArray()
     grid_shape.SetName(GRID_SHAPE_ARRAY)
@@ -154,24 +152,37 @@ def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.
 
     Notes
     -----
+    See :func:`unit_grid_normals`, which does the normalisation and the repair.
+    """
+    normals = np.empty(points.shape)
+    normals[..., 0] = du[1] * dv[2] - du[2] * dv[1]
+    normals[..., 1] = du[2] * dv[0] - du[0] * dv[2]
+    normals[..., 2] = du[0] * dv[1] - du[1] * dv[0]
+    unit_grid_normals(points, normals, out=out)
+
+
+def unit_grid_normals(points: np.ndarray, normals: np.ndarray, *, out: np.ndarray) -> None:
+    """Normalise the vertex normals (R_u, R_v, 3) of a grid mesh into ``out``, repairing the boundary ring.
+
+    ``normals`` (float64, not normalised: ``S_u x S_v``) is overwritten where repaired.
     Where the analytic normal is undefined, or opposes the normal of the vertex's cell
     on the boundary ring, the cell's normal is used: at the corners of a patch spanning
     a smooth contour ``S_u`` and ``S_v`` are antiparallel, so there the analytic normal
     has no reliable direction (corners always take their cell's).
     """
-    normals = np.empty(du.shape)
-    normals[0] = du[1] * dv[2] - du[2] * dv[1]
-    normals[1] = du[2] * dv[0] - du[0] * dv[2]
-    normals[2] = du[0] * dv[1] - du[1] * dv[0]
-    length = np.sqrt(np.einsum("kij,kij->ij", normals, normals))
+    x, y, z = normals[..., 0], normals[..., 1], normals[..., 2]
+    length = x * x
+    length += y * y
+    length += z * z
+    np.sqrt(length, out=length)
     _repair_mesh_normals(points, normals, length)
-    np.divide(normals, length, out=out.transpose(2, 0, 1))
+    np.divide(normals, length[..., None], out=out)
 
 
 def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.ndarray) -> None:
     """Replace undefined or cell-contradicting vertex normals (in place) by their cell's.
 
-    ``points`` (R_u, R_v, 3); ``normals`` (3, R_u, R_v) not normalised; ``length`` their
+    ``points`` (R_u, R_v, 3); ``normals`` (R_u, R_v, 3) not normalised; ``length`` their
     norms, updated with them. The cell of vertex (i, j) is (min(i, R_u - 2), min(j, R_v - 2));
     its normal is the cross product of its diagonals (the bilinear cell's normal at its
     centre). Checked: the boundary ring, where a patch spanning a smooth contour
@@ -186,8 +197,8 @@ def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.nda
         replace_always = np.concatenate([replace_always, np.ones(len(degenerate_i), dtype=bool)])
     ci, cj = np.minimum(i, points.shape[0] - 2), np.minimum(j, points.shape[1] - 2)
     cells = np.cross(points[ci + 1, cj + 1] - points[ci, cj], points[ci, cj + 1] - points[ci + 1, cj])
-    bad = replace_always | (np.einsum("ki,ik->i", normals[:, i, j], cells) <= 0.0)
-    normals[:, i[bad], j[bad]] = cells[bad].T
+    bad = replace_always | (np.einsum("ik,ik->i", normals[i, j], cells) <= 0.0)
+    normals[i[bad], j[bad]] = cells[bad]
     length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
 
 
@@ -203,10 +214,10 @@ def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=v
 
 @lru_cache(maxsize=16)
 def _mesh_templates(count_u: int, count_v: int):
-    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh.
+    """Triangle cells and (u, v) texture coordinates of a grid mesh, shared by its meshes.
 
-    The cells use 32-bit storage and the texture coordinates float32: half the memory a
-    new mesh has to fill (its cost is mostly first touches of fresh pages).
+    The cells use 32-bit storage and the texture coordinates float32. Not copied: a copy
+    per mesh more than doubled the fresh memory a new mesh has to touch.
     """
     triangles = grid_triangles(count_u, count_v)
     if count_u * count_v >= 2**31:
