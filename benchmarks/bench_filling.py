@@ -11,7 +11,8 @@ read from git into a temporary folder and imported under another name, so every 
 runs in the same process on the same contours. Needs LIVERPLAN_DATA and git.
 
 ``stages()`` times all 48 fills per call; ``summary()`` (printed by run.py) gives the
-median and worst single fill of every path, timed one contour at a time, how far the
+median and worst single fill of every path (wall and CPU time), timed one contour at a
+time with the paths taking turns on each contour, how far the
 current grids lie from the baseline's, and the plan of the real-case command-line test's
 sphere made with the current and with the baseline package (resected volume, margin).
 """
@@ -19,7 +20,6 @@ sphere made with the current and with the baseline package (resected volume, mar
 from __future__ import annotations
 
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -122,17 +122,22 @@ def stages():
     return result
 
 
-def _per_contour(items, function, repeat: int) -> list[float]:
-    """Median over ``repeat`` runs of each contour's time (ms), one contour at a time."""
-    times = []
-    for points, conform in items:
-        runs = []
-        for _ in range(repeat):
-            start = time.perf_counter()
-            function(points, conform)
-            runs.append((time.perf_counter() - start) * 1000.0)
-        times.append(statistics.median(runs))
-    return times
+def _per_contour(items, functions, repeat: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU times (ms), (paths, contours): each the median of ``repeat`` runs of one contour.
+
+    The paths take turns on every contour (each run of a contour runs every path once), so
+    a change of the machine's load falls on all of them alike.
+    """
+    wall = np.zeros((len(functions), len(items), repeat))
+    cpu = np.zeros_like(wall)
+    for k, (points, conform) in enumerate(items):
+        for run in range(repeat):
+            for index, function in enumerate(functions):
+                start, start_cpu = time.perf_counter(), time.process_time()
+                function(points, conform)
+                wall[index, k, run] = (time.perf_counter() - start) * 1000.0
+                cpu[index, k, run] = (time.process_time() - start_cpu) * 1000.0
+    return np.median(wall, axis=2), np.median(cpu, axis=2)
 
 
 def grid_differences(items, current: FillPath, baseline: FillPath) -> np.ndarray:
@@ -179,20 +184,18 @@ def summary(repeat: int = 3) -> list[str]:
     items, paths = state
     lines = []
     for what, method in (("fill_contour 50x50", "fill"), ("contour -> 200x200 mesh", "mesh")):
-        # Interleaved per contour would favour nobody either; paths run one after another
-        # on the same contours, current first.
-        times = {path.label: _per_contour(items, getattr(path, method), repeat) for path in paths}
-        current = np.array(times[paths[0].label])
-        for path in paths:
-            mine = np.array(times[path.label])
+        wall, cpu = _per_contour(items, [getattr(path, method) for path in paths], repeat)
+        for index, path in enumerate(paths):
             ratio = (
                 ""
-                if path is paths[0]
-                else f"; median per-contour ratio to current {np.median(mine / current):.1f}x"
+                if index == 0
+                else f"; median per-contour ratio to current {np.median(wall[index] / wall[0]):.1f}x wall, "
+                f"{np.median(cpu[index] / cpu[0]):.1f}x CPU"
             )
             lines.append(
                 f"filling: {what}, {len(items)} real contours, {path.label}: median "
-                f"{statistics.median(mine):.2f} ms, worst {mine.max():.1f} ms{ratio}"
+                f"{np.median(wall[index]):.2f} ms wall ({np.median(cpu[index]):.2f} CPU), worst "
+                f"{wall[index].max():.1f} ms wall ({cpu[index].max():.1f} CPU){ratio}"
             )
     for path in paths:
         grids = [path.fill(p, c) for p, c in items]
