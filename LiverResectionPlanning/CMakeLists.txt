@@ -41,6 +41,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/kernels/geometry.py
   liverplan/kernels/grids.py
   liverplan/kernels/gridmesh.py
+  liverplan/kernels/folds.py
   liverplan/kernels/sides.py
   liverplan/kernels/validation.py
   liverplan/outputs/__init__.py

@@ -19,6 +19,7 @@ from scipy import ndimage
 from scipy.linalg import get_lapack_funcs
 
 from .bspline import interpolate_grid
+from .folds import corner_jacobians, folded_mask, orientation, repair_folds
 from .gridmesh import (  # noqa: F401  (the mesh functions' earlier home: grids.grid_mesh still works)
     GRID_SHAPE_ARRAY,
     grid_mesh,
@@ -50,6 +51,10 @@ __all__ = [
 #: contours of benchmarks/bench_filling.py, 4 left folds the repair could not undo on one
 #: of them; from 6 on every grid ended fold-free.
 WINDOW_MARGIN = 6
+#: Over-relaxation factor of the fallback's Winslow sweeps (four-colour Gauss-Seidel;
+#: larger factors excite oscillations on badly folded grids) and their limit.
+UNTANGLE_RELAXATION = 1.5
+UNTANGLE_MAX_SWEEPS = 100
 
 
 def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -110,32 +115,6 @@ def folded_cells(flat: np.ndarray) -> int:
     return int(np.count_nonzero(folded_mask(flat, orientation(flat))))
 
 
-def orientation(flat: np.ndarray) -> float:
-    """+1.0 when the boundary of the grid (n1, n2, k >= 2) runs counter-clockwise, else -1.0."""
-    x, y = ring(flat[..., :2]).T
-    return 1.0 if np.dot(x, np.roll(y, -1)) >= np.dot(np.roll(x, -1), y) else -1.0
-
-
-def folded_mask(flat: np.ndarray, sign: float) -> np.ndarray:
-    """(n1 - 1, n2 - 1) bool: the folded cells (see :func:`folded_cells`) of a grid of that orientation.
-
-    The corners of :func:`corner_jacobians`; the edges along u and along v are each one
-    difference of the grid, shared by the cells on either side.
-    """
-    x, y = flat[..., 0], flat[..., 1]
-    if sign < 0:
-        x, y = y, x  # swapping the coordinates reverses every cross product
-    ux, uy = x[1:] - x[:-1], y[1:] - y[:-1]  # (n1 - 1, n2): ab, and dc one column on
-    vx, vy = x[:, 1:] - x[:, :-1], y[:, 1:] - y[:, :-1]  # (n1, n2 - 1): ad, and bc one row on
-    abx, aby, dcx, dcy = ux[:, :-1], uy[:, :-1], ux[:, 1:], uy[:, 1:]
-    adx, ady, bcx, bcy = vx[:-1], vy[:-1], vx[1:], vy[1:]
-    positive = (abx * ady > aby * adx).view(np.int8)
-    positive += abx * bcy > aby * bcx
-    positive += dcx * bcy > dcy * bcx
-    positive += dcx * ady > dcy * adx
-    return positive < 3
-
-
 def is_simple(polygon: np.ndarray) -> bool:
     """True when no two non-adjacent edges of the closed 2D polygon intersect.
 
@@ -190,7 +169,10 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
        (``WINDOW_MARGIN`` cells wider on every side, its edges held), until no cell of
        the window folds or the iteration converges.
     4. Cells still folded at a slit-like notch, where even the discrete equations fold,
-       are repaired by moving their vertices (:func:`repair_folds`).
+       are repaired by moving their vertices (:func:`repair_folds`). If some remain, the
+       earlier method runs too (Winslow sweeps over the whole fine grid from the
+       transferred one, ``_winslow_sweeps``, then the repair with four pattern steps) and
+       the less folded grid is returned: never more folds than that method leaves.
 
     Parameters
     ----------
@@ -223,11 +205,21 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
         flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = boundary_of(shape)
     sign = orientation(flat)
     folded = folded_mask(flat, sign)
-    if folded.any():
-        flat = _solve_windows(flat, folded, sign)
-        if folded_mask(flat, sign).any():
-            flat = repair_folds(flat)
-    return flat
+    if not folded.any():
+        return flat
+    solved = _solve_windows(flat, folded, sign)
+    if folded_mask(solved, sign).any():
+        solved = repair_folds(solved)
+    folds = int(np.count_nonzero(folded_mask(solved, sign)))
+    if folds:
+        # Rare (none of the benchmark's 48 real fills): keep the better of this and the
+        # earlier method, sweeps over the whole fine grid and a repair of four steps.
+        swept = _winslow_sweeps(flat)
+        if folded_mask(swept, sign).any():
+            swept = repair_folds(swept, pattern_steps=4)
+        if np.count_nonzero(folded_mask(swept, sign)) < folds:
+            return swept
+    return solved
 
 
 def _solve_windows(flat: np.ndarray, folded: np.ndarray, sign: float) -> np.ndarray:
@@ -356,128 +348,80 @@ def _winslow_layout(n1: int, n2: int):
     return np.flatnonzero(on_band), band_to, np.flatnonzero(~on_band), edge_to, interior, boundary, width
 
 
-def corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
-    """Corner cross products (..., n1 - 1, n2 - 1, 4) of every cell of (..., n1, n2, k) grids, signed."""
-    x, y = flat[..., 0], flat[..., 1]
-    abx, aby = x[..., 1:, :-1] - x[..., :-1, :-1], y[..., 1:, :-1] - y[..., :-1, :-1]
-    adx, ady = x[..., :-1, 1:] - x[..., :-1, :-1], y[..., :-1, 1:] - y[..., :-1, :-1]
-    bcx, bcy = x[..., 1:, 1:] - x[..., 1:, :-1], y[..., 1:, 1:] - y[..., 1:, :-1]
-    dcx, dcy = x[..., 1:, 1:] - x[..., :-1, 1:], y[..., 1:, 1:] - y[..., :-1, 1:]
-    corners = [abx * ady - aby * adx, abx * bcy - aby * bcx, dcx * bcy - dcy * bcx, dcx * ady - dcy * adx]
-    return sign * np.stack(corners, axis=-1)
+#: Sweeps between fold and convergence checks of the Winslow iteration, and the largest
+#: movement of a point in the last sweep (relative to the grid's extent) at which it has
+#: converged: no later sweep would change the least folded state.
+UNTANGLE_CHECK_EVERY = 5
+UNTANGLE_TOLERANCE = 1e-5
 
 
-#: Rounds of the fold repair, and pattern-search steps per colour and round.
-REPAIR_ROUNDS = 18
-PATTERN_STEPS = 1
-#: The repair's candidate moves of a vertex: 8 directions on rings of shrinking radius,
-#: in units of the local grid step.
-_PATTERN = (
-    np.array([1.2, 0.6, 0.3, 0.15, 0.075, 0.03, 0.01])[:, None, None]
-    * np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)[None]
-).reshape(-1, 2)
+def _winslow_sweeps(flat: np.ndarray) -> np.ndarray:
+    """Winslow smoothing of a folded grid in its chart, boundary fixed (see fill_contour).
 
-
-def repair_folds(flat: np.ndarray, rounds: int = REPAIR_ROUNDS) -> np.ndarray:
-    """Move the interior vertices of folded cells until no cell folds (vectorised search).
-
-    Local optimisation-based untangling (Freitag & Plassmann, Int. J. Numer. Meth. Eng.
-    2000): each vertex is placed where the worst of its four cells is best, measured by
-    the cell's second-smallest corner Jacobian (positive exactly when the cell is simple
-    and oriented, see :func:`folded_cells`). The vertices of folded cells (and, in the
-    second and third of every three rounds, one or two rings of their neighbours: a fold
-    squeezed between fixed vertices needs room made around it) are moved together, one
-    of four colours ``(i % 2, j % 2)`` at a time (two vertices of a colour share no cell,
-    so their moves are independent), each to the best of a pattern of candidate positions
-    around it: the mean of its four neighbours and points on rings of shrinking radius.
-    Moves are only kept when they improve; the least folded state is returned; the
-    boundary and further coordinates (a height) stay.
+    The first two coordinates define the metric coefficients; every coordinate is updated
+    with them. Gauss-Seidel over four colours (``(i % 2, j % 2)``: no two points of a colour
+    share the 9-point stencil) with over-relaxation. Every ``UNTANGLE_CHECK_EVERY`` sweeps
+    folds are counted and the iteration's progress checked: it stops at the first
+    fold-free state, once converged (the last sweep moved no point by more than
+    ``UNTANGLE_TOLERANCE`` times the grid's extent: coarse levels cannot resolve a narrow
+    notch, so their folds never vanish, and sweeping on to the limit changed nothing), or
+    at ``UNTANGLE_MAX_SWEEPS``, and returns the least folded state seen. If the folds grow,
+    over-relaxation is dropped (it can excite an oscillation on badly folded grids).
     """
-    flat = flat.copy()
-    sign = orientation(flat)
-    n1, n2 = flat.shape[:2]
-    best, best_folds = flat.copy(), n1 * n2
-    offsets = np.arange(-1, 2)
-    for round_index in range(rounds):
-        folded = folded_mask(flat, sign)
-        folds = int(np.count_nonzero(folded))
-        if folds < best_folds:
-            best, best_folds = flat.copy(), folds
-        if not folds:
-            break
-        touched = _dilate_cells(folded, 1 + round_index % 3)
-        touched[[0, -1], :] = False
-        touched[:, [0, -1]] = False  # boundary vertices stay on the contour
-        for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
-            i, j = np.nonzero(touched[pi::2, pj::2])
-            if len(i) == 0:
-                continue
-            i, j = 2 * i + pi, 2 * j + pj
-            rows = i[:, None, None] + offsets[None, :, None]
-            columns = j[:, None, None] + offsets[None, None, :]
-            flat[i, j, :2] = _best_positions(flat[rows, columns, :2], sign)
-    if folded_cells(flat) < best_folds:
+    grid = flat.transpose(2, 0, 1).copy()  # (k, n1, n2)
+    n1, n2 = grid.shape[1:]
+    extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
+    best, best_folds = grid.copy(), folded_cells(flat)
+    if best_folds == 0:
         return flat
-    return best
-
-
-def _best_positions(patch: np.ndarray, sign: float) -> np.ndarray:
-    """New centres of 3 x 3 vertex patches (m, 3, 3, 2) after ``PATTERN_STEPS`` pattern-search steps.
-
-    Candidates of a step: the current centre, the mean of its four neighbours, and the
-    centre plus ``_PATTERN`` scaled by the local step. The score of a position is the
-    smallest, over the four cells around the centre, of the cell's second-smallest corner
-    Jacobian; the current centre wins ties, so a vertex only moves when its worst cell
-    improves. Every corner Jacobian is the cross product of two cell edges, affine in the
-    centre (where both edges end at it, its cross product with itself vanishes), so the
-    Jacobians are evaluated at the centre and for unit moves along x and y only, and
-    every candidate costs one small matrix product.
-    """
-    centre = patch[:, 1, 1].copy()
-    step = 0.5 * (
-        np.linalg.norm(patch[:, 2, 1] - patch[:, 0, 1], axis=1)
-        + np.linalg.norm(patch[:, 1, 2] - patch[:, 1, 0], axis=1)
-    )
-    neighbours = 0.25 * (patch[:, 0, 1] + patch[:, 2, 1] + patch[:, 1, 0] + patch[:, 1, 2])
-    moved = np.broadcast_to(patch[:, None], (len(patch), 3, 3, 3, 2)).copy()
-    moved[:, 1, 1, 1, 0] += 1.0
-    moved[:, 2, 1, 1, 1] += 1.0
-    jacobians = corner_jacobians(moved, sign).reshape(len(patch), 3, 16)
-    at_centre = jacobians[:, 0]  # (m, 16): 4 cells x 4 corners
-    slopes = jacobians[:, 1:] - at_centre[:, None]  # (m, 2, 16): change per unit move in x, y
-    pattern = step[:, None, None] * _PATTERN[None]  # (m, C, 2)
-    start = patch[:, 1, 1]
-    for _ in range(PATTERN_STEPS):
-        candidates = np.concatenate([centre[:, None], neighbours[:, None], centre[:, None] + pattern], axis=1)
-        shift = candidates - start[:, None]
-        values = (
-            at_centre[:, None] + shift[..., :1] * slopes[:, None, 0] + shift[..., 1:] * slopes[:, None, 1]
+    relaxation = UNTANGLE_RELAXATION
+    colours = []
+    for pi, pj in ((0, 0), (1, 1), (0, 1), (1, 0)):
+        rows, columns = slice(1 + pi, n1 - 1, 2), slice(1 + pj, n2 - 1, 2)
+        colours.append(
+            (
+                rows,
+                columns,
+                slice(2 + pi, n1, 2),
+                slice(pi, n1 - 2, 2),
+                slice(2 + pj, n2, 2),
+                slice(pj, n2 - 2, 2),
+            )
         )
-        score = _second_smallest(values.reshape(values.shape[:2] + (4, 4))).min(axis=-1)  # (m, C + 2)
-        best = np.argmax(score, axis=1)  # the first maximum: the current centre on ties
-        centre = candidates[np.arange(len(patch)), best]
-    return centre
-
-
-def _second_smallest(values: np.ndarray) -> np.ndarray:
-    """The second-smallest of the 4 values along the last axis (a sorting network, no sort)."""
-    a, b, c, d = values[..., 0], values[..., 1], values[..., 2], values[..., 3]
-    low_ab, low_cd = np.minimum(a, b), np.minimum(c, d)
-    return np.minimum(np.maximum(low_ab, low_cd), np.minimum(np.maximum(a, b), np.maximum(c, d)))
-
-
-def _dilate_cells(cells: np.ndarray, grow: int) -> np.ndarray:
-    """Vertices (n1, n2) within ``grow - 1`` vertex rings of the given cells (n1 - 1, n2 - 1)."""
-    n1, n2 = cells.shape[0] + 1, cells.shape[1] + 1
-    vertices = np.zeros((n1, n2), dtype=bool)
-    for a in (0, 1):
-        for b in (0, 1):
-            vertices[a : n1 - 1 + a, b : n2 - 1 + b] |= cells
-    for _ in range(grow - 1):
-        grown = vertices.copy()
-        grown[1:] |= vertices[:-1]
-        grown[:-1] |= vertices[1:]
-        grown[:, 1:] |= vertices[:, :-1]
-        grown[:, :-1] |= vertices[:, 1:]
-        vertices = grown
-    return vertices
+    for sweep in range(1, UNTANGLE_MAX_SWEEPS + 1):
+        check = sweep % UNTANGLE_CHECK_EVERY == 0
+        moved = 0.0
+        for rows, columns, east_rows, west_rows, north_columns, south_columns in colours:
+            east, west = grid[:, east_rows, columns], grid[:, west_rows, columns]
+            north, south = grid[:, rows, north_columns], grid[:, rows, south_columns]
+            ux, uy = east[0] - west[0], east[1] - west[1]
+            vx, vy = north[0] - south[0], north[1] - south[1]
+            a = vx * vx + vy * vy
+            b = ux * vx + uy * vy
+            c = ux * ux + uy * uy
+            twist = (
+                grid[:, east_rows, north_columns]
+                - grid[:, east_rows, south_columns]
+                - grid[:, west_rows, north_columns]
+                + grid[:, west_rows, south_columns]
+            )
+            # Central differences with unit spacing (the factors of 2 cancel in the ratio);
+            # a + c = 0 only where all four neighbours coincide.
+            scale = 2.0 * np.maximum(a + c, 1e-300)
+            centre = grid[:, rows, columns]
+            delta = relaxation * (
+                (a * (east + west) + c * (north + south) - 0.5 * b * twist) / scale - centre
+            )
+            centre += delta
+            if check and delta[0].size:  # a colour class is empty on grids with one interior line
+                moved = max(moved, float(np.abs(delta[:2]).max()))
+        if not check:
+            continue
+        folds = folded_cells(grid.transpose(1, 2, 0))
+        if folds < best_folds:
+            best, best_folds = grid.copy(), folds
+        elif folds > best_folds:
+            relaxation = 1.0
+        if best_folds == 0 or moved <= UNTANGLE_TOLERANCE * extent:
+            break
+    return best.transpose(1, 2, 0).copy()
