@@ -33,6 +33,7 @@ __all__ = [
     "validate_knots",
     "full_rank_lstsq",
     "full_rank_pinv",
+    "bernstein_fit_basis",
     "separable_lstsq",
     "int_pair",
     "evaluation_params",
@@ -285,6 +286,20 @@ def full_rank_pinv(matrix: np.ndarray) -> np.ndarray:
             "use distinct parameters or fewer control points"
         )
     return (right.T / singular) @ left.T
+
+
+@lru_cache(maxsize=32)
+def bernstein_fit_basis(params: bytes, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bernstein matrix (n, p + 1) at parameters given as float64 bytes, and its pseudo-inverse.
+
+    Both read-only and cached: a least-squares Bezier fit at the same parameters (a filled
+    grid's are uniform) is then two small matrix products.
+    """
+    basis = bernstein_matrix(np.frombuffer(params), degree)
+    inverse = full_rank_pinv(basis)
+    basis.setflags(write=False)
+    inverse.setflags(write=False)
+    return basis, inverse
 
 
 def separable_lstsq(points: np.ndarray, bu: np.ndarray, bv: np.ndarray) -> np.ndarray:

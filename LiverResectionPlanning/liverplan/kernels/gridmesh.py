@@ -15,6 +15,7 @@ import vtk
 from vtk.util import numpy_support
 
 from ..errors import InputError
+from .bspline import bernstein_matrix
 from .geometry import polydata_from_arrays
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "grid_mesh_views",
     "grid_normals",
     "unit_grid_normals",
+    "polynomial_mesh",
     "GRID_SHAPE_ARRAY",
 ]
 
@@ -200,6 +202,78 @@ def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.nda
     bad = replace_always | (np.einsum("ik,ik->i", normals[i, j], cells) <= 0.0)
     normals[i[bad], j[bad]] = cells[bad]
     length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
+
+
+def polynomial_mesh(
+    control: np.ndarray, bases, points: np.ndarray, normals: np.ndarray, *, bezier: bool
+) -> None:
+    """Points and unit normals of a polynomial tensor-product surface's mesh, into (R_u, R_v, 3) views.
+
+    Parameters
+    ----------
+    control : (n_u, n_v, 3) float ndarray
+        Control net (millimetres).
+    bases : tuple of 4 ndarrays
+        Basis matrices at the mesh's u and v parameters, (R_u, n_u) and (R_v, n_v), then
+        their first derivatives.
+    points, normals : (R_u, R_v, 3) float ndarrays
+        Receive the points and the unit normals (see :func:`unit_grid_normals`).
+    bezier : bool
+        The net is a Bezier patch's (Bernstein bases at uniform parameters, degree
+        ``n - 1``): its normals come from the normal polynomial.
+
+    Notes
+    -----
+    Every grid is one matrix product into its (R_u, R_v * 3) layout: ``S = Bu @ E`` with
+    ``E[i, l] = sum_j Bv[l, j] C[i, j]`` (a (n_u, R_v, 3) product of the small net), so
+    the points land in the mesh's own array. A Bezier patch's normal field ``S_u x S_v``
+    is itself a polynomial of degree (2p - 1, 2q - 1): its Bernstein coefficients come
+    from 2p x 2q samples, and the normals are one more product of that size, with no
+    derivative grids and no cross products over the mesh.
+    """
+    bu, bv, du, dv = bases
+    count_u, count_v = points.shape[:2]
+    along_v = np.matmul(bv, control)  # (n_u, R_v, 3)
+    np.matmul(bu, along_v.reshape(len(control), -1), out=points.reshape(count_u, -1))
+    if bezier:
+        p, q = control.shape[0] - 1, control.shape[1] - 1
+        coefficients = _normal_coefficients(control)  # (2p, 2q, 3)
+        field = _uniform_bernstein(2 * p - 1, count_u, 0) @ np.matmul(
+            _uniform_bernstein(2 * q - 1, count_v, 0), coefficients
+        ).reshape(2 * p, -1)
+    else:
+        s_u = (du @ along_v.reshape(len(control), -1)).reshape(count_u, count_v, 3)
+        s_v = (bu @ np.matmul(dv, control).reshape(len(control), -1)).reshape(count_u, count_v, 3)
+        field = np.cross(s_u, s_v)
+    unit_grid_normals(points, field.reshape(count_u, count_v, 3), out=normals)
+
+
+def _normal_coefficients(control: np.ndarray) -> np.ndarray:
+    """Bernstein coefficients (2p, 2q, 3) of ``S_u x S_v`` of the Bezier patch of a (p + 1, q + 1, 3) net."""
+    p, q = control.shape[0] - 1, control.shape[1] - 1
+    bu, du = (_uniform_bernstein(p, 2 * p, d) for d in (0, 1))
+    bv, dv = (_uniform_bernstein(q, 2 * q, d) for d in (0, 1))
+    s_u = du @ np.matmul(bv, control).reshape(p + 1, -1)
+    s_v = bu @ np.matmul(dv, control).reshape(p + 1, -1)
+    samples = np.cross(s_u.reshape(2 * p, 2 * q, 3), s_v.reshape(2 * p, 2 * q, 3))
+    inverse_u, inverse_v = _inverse_bernstein(2 * p - 1), _inverse_bernstein(2 * q - 1)
+    return (inverse_u @ np.matmul(inverse_v, samples).reshape(2 * p, -1)).reshape(2 * p, 2 * q, 3)
+
+
+@lru_cache(maxsize=32)
+def _uniform_bernstein(degree: int, count: int, derivative: int) -> np.ndarray:
+    """Bernstein matrix (count, degree + 1) (or a derivative) at ``count`` uniform parameters, read-only."""
+    matrix = bernstein_matrix(np.linspace(0.0, 1.0, count), degree, derivative=derivative)
+    matrix.setflags(write=False)
+    return matrix
+
+
+@lru_cache(maxsize=16)
+def _inverse_bernstein(degree: int) -> np.ndarray:
+    """Inverse of the Bernstein matrix of ``degree`` at ``degree + 1`` uniform parameters (interpolation)."""
+    matrix = np.linalg.inv(bernstein_matrix(np.linspace(0.0, 1.0, degree + 1), degree))
+    matrix.setflags(write=False)
+    return matrix
 
 
 def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):

@@ -29,11 +29,11 @@ from ..errors import InputError
 from ..kernels.bspline import (
     approximation_knots,
     basis_matrix,
+    bernstein_fit_basis,
     bernstein_matrix,
     bezier_knots,
     evaluation_params,
     full_rank_lstsq,
-    full_rank_pinv,
     grid_and_params,
     int_pair,
     separable_lstsq,
@@ -41,7 +41,7 @@ from ..kernels.bspline import (
     validate_knots,
 )
 from ..kernels.geometry import as_points
-from ..kernels.gridmesh import grid_mesh, grid_mesh_views, grid_normals, unit_grid_normals
+from ..kernels.gridmesh import grid_mesh, grid_mesh_views, grid_normals, polynomial_mesh
 
 __all__ = [
     "BezierSurface",
@@ -210,7 +210,9 @@ class _TensorProductSurface:
         else:
             polydata, (points, normals) = into, grid_mesh_views(into, count_u, count_v)
         if self.weights is None:
-            _polynomial_mesh(self, bases, points, normals)
+            polynomial_mesh(
+                self.control_points, bases, points, normals, bezier=isinstance(self, BezierSurface)
+            )
         else:
             _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
             grid_normals(points, du, dv, out=normals)
@@ -491,16 +493,12 @@ def fit_bezier(grid, *, degree=(3, 3), params=None) -> BezierSurface:
     points, u, v = grid_and_params(grid, params)
     p, q = int_pair(degree, "degree", minimum=1)
     _check_size(points, (p + 1, q + 1), "degree", (p, q))
-    n1, n2 = points.shape[:2]
-    # The pseudo-inverses depend on the parameters only: cached (a filled grid's are uniform).
-    (bu, pinv_u), (bv, pinv_v) = _bezier_fit_basis(u.tobytes(), p), _bezier_fit_basis(v.tobytes(), q)
+    n1, n2 = points.shape[:2]  # pseudo-inverses cached per parameters (a filled grid's: uniform)
+    (bu, pinv_u), (bv, pinv_v) = bernstein_fit_basis(u.tobytes(), p), bernstein_fit_basis(v.tobytes(), q)
     with single_threaded_blas():  # products with 4 rows or columns: small matrices
         control = np.matmul(pinv_v, (pinv_u @ points.reshape(n1, -1)).reshape(p + 1, n2, 3))
         fitted = (bu @ np.matmul(bv, control).reshape(p + 1, -1)).reshape(points.shape)
-    distances = np.linalg.norm(fitted - points, axis=-1)
-    return BezierSurface(
-        control, fit_rms_mm=float(np.sqrt(np.mean(distances**2))), fit_max_mm=float(distances.max())
-    )
+    return _with_distances(BezierSurface(control), np.linalg.norm(fitted - points, axis=-1))
 
 
 def fit_bspline(
@@ -584,10 +582,11 @@ def _check_size(points: np.ndarray, needed: tuple[int, int], what: str, value) -
 
 
 def _with_fit_stats(surface, points: np.ndarray, u: np.ndarray, v: np.ndarray):
-    distances = np.linalg.norm(surface.evaluate(u, v, grid=True) - points, axis=-1)
-    return replace(
-        surface, fit_rms_mm=float(np.sqrt(np.mean(distances**2))), fit_max_mm=float(distances.max())
-    )
+    return _with_distances(surface, np.linalg.norm(surface.evaluate(u, v, grid=True) - points, axis=-1))
+
+
+def _with_distances(surface, distances: np.ndarray):
+    return replace(surface, fit_rms_mm=float(np.sqrt(np.mean(distances**2))), fit_max_mm=float(distances.max()))
 
 
 @lru_cache(maxsize=64)
@@ -599,64 +598,3 @@ def _cached_uniform_basis(degree: int, knots: tuple | None, count: int, derivati
         matrix = basis_matrix(params, np.array(knots), degree, derivative=derivative)
     matrix.setflags(write=False)
     return matrix
-
-
-def _polynomial_mesh(surface, bases, points: np.ndarray, normals: np.ndarray) -> None:
-    """Points and unit normals of a polynomial surface's mesh, written into (R_u, R_v, 3) views.
-
-    ``bases``: the basis matrices at the mesh's u and v parameters and their derivatives.
-    Every grid is one matrix product into its (R_u, R_v * 3) layout: ``S = Bu @ E`` with
-    ``E[i, l] = sum_j Bv[l, j] C[i, j]`` (a (n_u, R_v, 3) product of the small net), so the
-    points land in the mesh's own array. A Bezier patch's normal field ``S_u x S_v`` is
-    itself a polynomial of degree (2p - 1, 2q - 1): its Bernstein coefficients come from
-    2p x 2q samples, and the mesh's normals are one more product of that size, with no
-    derivative grids and no cross products of 200 x 200 arrays.
-    """
-    bu, bv, du, dv = bases
-    control = surface.control_points
-    count_u, count_v = points.shape[:2]
-    along_v = np.matmul(bv, control)  # (n_u, R_v, 3)
-    np.matmul(bu, along_v.reshape(len(control), -1), out=points.reshape(count_u, -1))
-    if isinstance(surface, BezierSurface):
-        p, q = surface.degree
-        coefficients = _normal_coefficients(surface)  # (2p, 2q, 3)
-        normal_u = _cached_uniform_basis(2 * p - 1, None, count_u, 0)
-        normal_v = _cached_uniform_basis(2 * q - 1, None, count_v, 0)
-        field = normal_u @ np.matmul(normal_v, coefficients).reshape(2 * p, -1)
-    else:
-        s_u = (du @ along_v.reshape(len(control), -1)).reshape(count_u, count_v, 3)
-        s_v = (bu @ np.matmul(dv, control).reshape(len(control), -1)).reshape(count_u, count_v, 3)
-        field = np.cross(s_u, s_v)
-    unit_grid_normals(points, field.reshape(count_u, count_v, 3), out=normals)
-
-
-def _normal_coefficients(surface) -> np.ndarray:
-    """Bernstein coefficients (2p, 2q, 3) of ``S_u x S_v`` of a Bezier patch of degree (p, q)."""
-    p, q = surface.degree
-    control = surface.control_points
-    bu, du = (_cached_uniform_basis(p, None, 2 * p, d) for d in (0, 1))
-    bv, dv = (_cached_uniform_basis(q, None, 2 * q, d) for d in (0, 1))
-    s_u = du @ np.matmul(bv, control).reshape(p + 1, -1)
-    s_v = bu @ np.matmul(dv, control).reshape(p + 1, -1)
-    samples = np.cross(s_u.reshape(2 * p, 2 * q, 3), s_v.reshape(2 * p, 2 * q, 3))
-    inverse_u, inverse_v = _inverse_bernstein(2 * p - 1), _inverse_bernstein(2 * q - 1)
-    return (inverse_u @ np.matmul(inverse_v, samples).reshape(2 * p, -1)).reshape(2 * p, 2 * q, 3)
-
-
-@lru_cache(maxsize=16)
-def _inverse_bernstein(degree: int) -> np.ndarray:
-    """Inverse of the Bernstein matrix of ``degree`` at ``degree + 1`` uniform parameters (interpolation)."""
-    matrix = np.linalg.inv(bernstein_matrix(np.linspace(0.0, 1.0, degree + 1), degree))
-    matrix.setflags(write=False)
-    return matrix
-
-
-@lru_cache(maxsize=32)
-def _bezier_fit_basis(params: bytes, degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Bernstein matrix (n, p + 1) at the parameters (float64 bytes) and its pseudo-inverse, read-only."""
-    basis = bernstein_matrix(np.frombuffer(params), degree)
-    inverse = full_rank_pinv(basis)
-    basis.setflags(write=False)
-    inverse.setflags(write=False)
-    return basis, inverse
-
