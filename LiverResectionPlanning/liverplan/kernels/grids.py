@@ -47,9 +47,9 @@ __all__ = [
 ]
 
 #: Cells of margin around a cluster of folded cells in the window whose Winslow equations
-#: are solved directly on the fine grid (step 3 of :func:`untangle`). On the 48 real
-#: contours of benchmarks/bench_filling.py, 4 left folds the repair could not undo on one
-#: of them; from 6 on every grid ended fold-free.
+#: are solved directly on the fine grid (step 3 of :func:`untangle`). With 4, the repair
+#: could not undo the folds left on one of the 48 real contours of
+#: benchmarks/bench_filling.py; with 6 every one ended fold-free.
 WINDOW_MARGIN = 6
 #: Over-relaxation factor of the fallback's Winslow sweeps (four-colour Gauss-Seidel;
 #: larger factors excite oscillations on badly folded grids) and their limit.
