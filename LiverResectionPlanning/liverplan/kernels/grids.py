@@ -1,9 +1,9 @@
-"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks, grid meshes.
+"""Structured (u, v) grids: Coons patches, Winslow untangling, fold checks and repair.
 
-Shared by :mod:`liverplan.stages.filling` (the grid spanning a contour, METHOD.md section 3) and
-:mod:`liverplan.stages.surface` (triangle meshes of sampled surfaces). A grid is an array
-``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters ``(u_i, v_j)``; chart
-grids have k = 2 (or 3 with a height) coordinates, meshes k = 3.
+Used by :mod:`liverplan.stages.filling` (the grid spanning a contour, METHOD.md section 3).
+A grid is an array ``(n1, n2, k)``: point ``[i, j]`` sits at the uniform parameters
+``(u_i, v_j)``; chart grids have k = 2 (or 3 with a height) coordinates. Triangle meshes
+of grids live in :mod:`liverplan.kernels.gridmesh` (re-exported here).
 
 References: S. A. Coons, *Surfaces for computer-aided design of space forms*, MIT 1967;
 J. F. Thompson, Z. U. A. Warsi, C. W. Mastin, *Numerical Grid Generation*, 1985, ch. 6
@@ -15,13 +15,19 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import vtk
+from scipy import ndimage
 from scipy.linalg import get_lapack_funcs
-from vtk.util import numpy_support
 
-from ..errors import InputError
 from .bspline import interpolate_grid
-from .geometry import polydata_from_arrays
+from .folds import corner_jacobians, folded_mask, orientation, repair_folds
+from .gridmesh import (  # noqa: F401  (the mesh functions' earlier home: grids.grid_mesh still works)
+    GRID_SHAPE_ARRAY,
+    grid_mesh,
+    grid_mesh_views,
+    grid_normals,
+    grid_tcoords,
+    grid_triangles,
+)
 
 __all__ = [
     "coons",
@@ -31,6 +37,8 @@ __all__ = [
     "corner_jacobians",
     "is_simple",
     "untangle",
+    "winslow_solve",
+    "repair_folds",
     "grid_triangles",
     "grid_tcoords",
     "grid_mesh",
@@ -38,14 +46,15 @@ __all__ = [
     "grid_normals",
 ]
 
-#: Over-relaxation factor of the Winslow sweeps (four-colour Gauss-Seidel; larger factors
-#: excite oscillations on badly folded grids) and their limit on the fine grid: on the
-#: real contours whose cells still fold at a slit-like notch, the fold repair succeeded
-#: from 75 sweeps on (it failed on two of the 48 from 50); each sweep costs 0.2-0.7 ms.
+#: Cells of margin around a cluster of folded cells in the window whose Winslow equations
+#: are solved directly on the fine grid (step 3 of :func:`untangle`). With 4, the repair
+#: could not undo the folds left on one of the 48 real contours of
+#: benchmarks/bench_filling.py; with 6 every one ended fold-free.
+WINDOW_MARGIN = 6
+#: Over-relaxation factor of the fallback's Winslow sweeps (four-colour Gauss-Seidel;
+#: larger factors excite oscillations on badly folded grids) and their limit.
 UNTANGLE_RELAXATION = 1.5
 UNTANGLE_MAX_SWEEPS = 100
-#: Name of the field data array of a grid mesh holding its (count_u, count_v).
-GRID_SHAPE_ARRAY = "GridShape"
 
 
 def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
@@ -65,16 +74,20 @@ def coons(c0: np.ndarray, c1: np.ndarray, d0: np.ndarray, d1: np.ndarray) -> np.
     -------
     (n1, n2, k) float64 ndarray whose boundary rows and columns are the curves exactly.
     """
-    u = np.linspace(0.0, 1.0, len(c0))[:, None, None]
-    v = np.linspace(0.0, 1.0, len(d0))[None, :, None]
+    n1, n2 = len(c0), len(d0)
+    u, v = np.linspace(0.0, 1.0, n1), np.linspace(0.0, 1.0, n2)
+    # Per coordinate, a sum of six outer products: one (k, n1, 6) @ (k, 6, n2) product.
+    left = np.empty((c0.shape[1], n1, 6))
+    left[:, :, 0], left[:, :, 1] = c0.T, c1.T
+    left[:, :, 2] = left[:, :, 4] = 1.0 - u
+    left[:, :, 3] = left[:, :, 5] = u
+    right = np.empty((c0.shape[1], 6, n2))
+    right[:, 0], right[:, 1] = 1.0 - v, v
+    right[:, 2], right[:, 3] = d0.T, d1.T
     p00, p10, p01, p11 = c0[0], c0[-1], c1[0], c1[-1]
-    grid = (
-        (1.0 - v) * c0[:, None]
-        + v * c1[:, None]
-        + (1.0 - u) * d0[None, :]
-        + u * d1[None, :]
-        - ((1.0 - u) * (1.0 - v) * p00 + u * (1.0 - v) * p10 + (1.0 - u) * v * p01 + u * v * p11)
-    )
+    right[:, 4] = -(np.outer(p00, 1.0 - v) + np.outer(p01, v))
+    right[:, 5] = -(np.outer(p10, 1.0 - v) + np.outer(p11, v))
+    grid = np.matmul(left, right).transpose(1, 2, 0).copy()
     grid[:, 0], grid[:, -1], grid[0, :], grid[-1, :] = c0, c1, d0, d1
     return grid
 
@@ -99,37 +112,32 @@ def folded_cells(flat: np.ndarray) -> int:
     is an embedding: no fold, no self-intersection. ``flat`` is (n1, n2, k >= 2); the
     first two coordinates are used.
     """
-    x, y = flat[..., 0], flat[..., 1]
-    sign = 1.0 if signed_area(ring(flat[..., :2])) >= 0 else -1.0
-    abx, aby = x[1:, :-1] - x[:-1, :-1], y[1:, :-1] - y[:-1, :-1]
-    adx, ady = x[:-1, 1:] - x[:-1, :-1], y[:-1, 1:] - y[:-1, :-1]
-    bcx, bcy = x[1:, 1:] - x[1:, :-1], y[1:, 1:] - y[1:, :-1]
-    dcx, dcy = x[1:, 1:] - x[:-1, 1:], y[1:, 1:] - y[:-1, 1:]
-    positive = (
-        (sign * (abx * ady - aby * adx) > 0).astype(np.int8)
-        + (sign * (abx * bcy - aby * bcx) > 0)
-        + (sign * (dcx * bcy - dcy * bcx) > 0)
-        + (sign * (dcx * ady - dcy * adx) > 0)
-    )
-    return int(np.count_nonzero(positive < 3))
+    return int(np.count_nonzero(folded_mask(flat, orientation(flat))))
 
 
 def is_simple(polygon: np.ndarray) -> bool:
     """True when no two non-adjacent edges of the closed 2D polygon intersect.
 
     Only pairs of edges whose bounding boxes overlap are tested exactly (orientation
-    signs); the box test is one broadcast comparison of all pairs.
+    signs). The pairs come from a sweep along x: with the edges sorted by the low end of
+    their x range, edge a overlaps in x exactly the later edges whose low end is at most
+    its high end, a contiguous run of the sorted order (closed boxes: touching edges are
+    tested too).
     """
     start = polygon[:, :2]
     end = np.roll(start, -1, axis=0)
     low, high = np.minimum(start, end), np.maximum(start, end)
     count = len(polygon)
-    (x_low, y_low), (x_high, y_high) = low.T, high.T
-    # (count, count), closed boxes: touching edges are tested too.
-    overlap = (x_low[:, None] <= x_high) & (x_low <= x_high[:, None])
-    overlap &= (y_low[:, None] <= y_high) & (y_low <= y_high[:, None])
-    i, j = np.nonzero(np.triu(overlap, k=2))
-    keep = ~((i == 0) & (j == count - 1))
+    order = np.argsort(low[:, 0], kind="stable")
+    sorted_low = low[order, 0]
+    stop = np.searchsorted(sorted_low, high[order, 0], side="right")
+    runs = np.maximum(stop - np.arange(1, count + 1), 0)
+    first = np.repeat(np.arange(count), runs)
+    second = first + 1 + np.arange(int(runs.sum())) - np.repeat(np.cumsum(runs) - runs, runs)
+    i, j = order[first], order[second]
+    gap = np.abs(i - j)
+    keep = (gap > 1) & (gap < count - 1)  # neighbours share an end point
+    keep &= (low[i, 1] <= high[j, 1]) & (low[j, 1] <= high[i, 1])
     i, j = i[keep], j[keep]
 
     def orient(a, b, c):
@@ -156,9 +164,15 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
     2. The fine grid is the fine Coons patch plus the coarse correction (Winslow minus
        Coons, zero on the boundary) interpolated by cubic splines in (u, v): the
        boundary stays exactly on the curves, a planar chart stays planar.
-    3. Cells still folded (a notch narrower than the coarse cells) are smoothed by
-       Winslow sweeps on the fine grid (``_winslow_sweeps``). Any left at a slit-like
-       notch are for a local repair (``liverplan.stages.filling``).
+    3. Where cells still fold (a notch narrower than the coarse cells), the equations are
+       solved directly on the fine grid in a window around each cluster of folded cells
+       (``WINDOW_MARGIN`` cells wider on every side, its edges held), until no cell of
+       the window folds or the iteration converges.
+    4. Cells still folded at a slit-like notch, where even the discrete equations fold,
+       are repaired by moving their vertices (:func:`repair_folds`). If some remain, the
+       earlier method runs too (Winslow sweeps over the whole fine grid from the
+       transferred one, ``_winslow_sweeps``, then the repair with four pattern steps) and
+       the less folded grid is returned: never more folds than that method leaves.
 
     Parameters
     ----------
@@ -175,7 +189,8 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
     (n1, n2, k) float64 ndarray
         The least folded grid reached (see :func:`folded_cells`). The first two
         coordinates drive the metric; further ones (a height) follow the same equations
-        and so become harmonic functions over the planar domain.
+        and so become harmonic functions over the planar domain (the repair moves the
+        first two only).
     """
     shape = (int(shape[0]), int(shape[1]))
     coarse_shape = (min(shape[0], WINSLOW_COARSE), min(shape[1], WINSLOW_COARSE))
@@ -188,8 +203,41 @@ def untangle(boundary_of, shape: tuple[int, int], *, start: np.ndarray | None = 
             solved - coarse, shape
         )
         flat[:, 0], flat[:, -1], flat[0, :], flat[-1, :] = boundary_of(shape)
-    if folded_cells(flat):
-        flat = _winslow_sweeps(flat)
+    sign = orientation(flat)
+    folded = folded_mask(flat, sign)
+    if not folded.any():
+        return flat
+    solved = _solve_windows(flat, folded, sign)
+    if folded_mask(solved, sign).any():
+        solved = repair_folds(solved)
+    folds = int(np.count_nonzero(folded_mask(solved, sign)))
+    if folds:
+        # Rare (none of the benchmark's 48 real fills): keep the better of this and the
+        # earlier method, sweeps over the whole fine grid and a repair of four steps.
+        swept = _winslow_sweeps(flat)
+        if folded_mask(swept, sign).any():
+            swept = repair_folds(swept, pattern_steps=4)
+        if np.count_nonzero(folded_mask(swept, sign)) < folds:
+            return swept
+    return solved
+
+
+def _solve_windows(flat: np.ndarray, folded: np.ndarray, sign: float) -> np.ndarray:
+    """The grid with the Winslow equations solved in a window around each cluster of folded cells."""
+    flat = flat.copy()
+    grown = ndimage.binary_dilation(folded, structure=np.ones((3, 3), dtype=bool), iterations=WINDOW_MARGIN)
+    labels, _ = ndimage.label(grown)
+    for rows, columns in ndimage.find_objects(labels):
+        # Cells (i, j) to vertices (i .. i + 1, j .. j + 1); the window's edges stay.
+        window = (slice(rows.start, rows.stop + 1), slice(columns.start, columns.stop + 1))
+        part = flat[window]
+        # Points are numbered row by row: the band of the system is as wide as a row.
+        swap = part.shape[1] > part.shape[0]
+        # Transposed, the window runs the other way round.
+        solved = winslow_solve(
+            part.transpose(1, 0, 2) if swap else part, until_unfolded=-sign if swap else sign
+        )
+        flat[window] = solved.transpose(1, 0, 2) if swap else solved
     return flat
 
 
@@ -200,14 +248,21 @@ WINSLOW_TOLERANCE = 1e-4
 WINSLOW_MAX_STEPS = 40
 
 
-def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> np.ndarray:
+def winslow_solve(
+    flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE, until_unfolded: float | None = None
+) -> np.ndarray:
     """The discrete Winslow grid with the boundary of ``flat`` (n1, n2, k), by Picard iteration.
 
     Each step freezes the coefficients ``a, b, c`` (central differences, normalised by
     ``a + c``) at the current grid and solves the linear 9-point system of all interior
     points at once (one banded LU, every coordinate a right-hand side), until no point
     moves by more than ``tolerance`` times the grid's extent (or ``WINSLOW_MAX_STEPS``).
-    Meant for coarse grids (a few hundred points): the system's layout is cached per shape.
+    Meant for grids of up to about a thousand points (the band is ``n2 - 1`` wide): the
+    system's layout is cached per shape.
+
+    ``until_unfolded``: the orientation (+1 / -1) of a window of a larger grid; the
+    iteration then also stops at the first step after which no cell of it folds, or
+    when two steps have not reduced its folded cells.
     """
     n1, n2, k = flat.shape
     if n1 < 3 or n2 < 3:
@@ -215,38 +270,54 @@ def winslow_solve(flat: np.ndarray, *, tolerance: float = WINSLOW_TOLERANCE) -> 
     layout = _winslow_layout(n1, n2)
     band_from, band_to, edge_from, edge_to, interior, boundary, width = layout
     grid = flat.reshape(n1 * n2, k).copy()
+    g = grid.reshape(n1, n2, k)
     extent = float(np.ptp(flat[..., :2].reshape(-1, 2), axis=0).max())
+    limit = tolerance * extent
+    held = grid[boundary]  # the boundary never moves
     values = np.empty((9, n1 - 2, n2 - 2))
+    values[0] = -2.0
+    flat_values = values.reshape(-1)
     # LAPACK band storage with ``width`` extra rows on top for the LU's fill-in.
     band = np.zeros((3 * width + 1, len(interior)))
+    band_flat = band.reshape(-1)
     (gbsv,) = get_lapack_funcs(("gbsv",), (band,))
     edge = np.zeros((len(interior), len(boundary)))
+    edge_flat = edge.reshape(-1)
+    folds = []
     for _ in range(WINSLOW_MAX_STEPS):
-        g = grid.reshape(n1, n2, k)
         u = g[2:, 1:-1, :2] - g[:-2, 1:-1, :2]
         v = g[1:-1, 2:, :2] - g[1:-1, :-2, :2]
         a = np.einsum("ijk,ijk->ij", v, v)
         c = np.einsum("ijk,ijk->ij", u, u)
-        scale = np.maximum(a + c, 1e-300)
-        values[0] = -2.0
-        values[1] = values[2] = a / scale
-        values[3] = values[4] = c / scale
-        values[5] = values[6] = -0.5 * np.einsum("ijk,ijk->ij", u, v) / scale
-        values[7] = values[8] = -values[5]
-        flat_values = values.ravel()
-        band.flat[band_to] = flat_values[band_from]
-        edge.flat[edge_to] = flat_values[edge_from]
-        _, _, solution, info = gbsv(width, width, band, -(edge @ grid[boundary]))
+        inverse = 1.0 / np.maximum(a + c, 1e-300)
+        np.multiply(a, inverse, out=values[1])
+        values[2] = values[1]
+        np.multiply(c, inverse, out=values[3])
+        values[4] = values[3]
+        np.multiply(np.einsum("ijk,ijk->ij", u, v), -0.5 * inverse, out=values[5])
+        values[6] = values[5]
+        np.negative(values[5], out=values[7])
+        values[8] = values[7]
+        band_flat[band_to] = flat_values[band_from]
+        edge_flat[edge_to] = flat_values[edge_from]
+        _, _, solution, info = gbsv(width, width, band, edge @ held, overwrite_b=True)
         if info != 0:  # a singular frozen system (all points of a stencil coincide)
             break
+        solution = -solution  # the system is A x = -E b
         moved = float(np.abs(solution[:, :2] - grid[interior, :2]).max())
         grid[interior] = solution
-        if moved <= tolerance * extent:
+        if moved <= limit:
             break
+        if until_unfolded is not None:
+            folds.append(int(np.count_nonzero(folded_mask(g, until_unfolded))))
+            # Fold-free, or no fewer folds in two steps: a fold the discrete equations
+            # keep (a slit-like notch) is for the repair, converged or not.
+            if folds[-1] == 0 or (len(folds) > 2 and folds[-1] >= folds[-3]):
+                break
     return grid.reshape(n1, n2, k)
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=64)  # windows of the fine grid come in many shapes
 def _winslow_layout(n1: int, n2: int):
     """Where the 9 stencil weights of every interior point go: the banded matrix or the boundary's.
 
@@ -275,17 +346,6 @@ def _winslow_layout(n1: int, n2: int):
     band_to = (2 * width + row[on_band] - column[on_band]) * len(interior) + column[on_band]
     edge_to = row[~on_band] * len(boundary) + edge_column[neighbour[~on_band]]
     return np.flatnonzero(on_band), band_to, np.flatnonzero(~on_band), edge_to, interior, boundary, width
-
-
-def corner_jacobians(flat: np.ndarray, sign: float) -> np.ndarray:
-    """Corner cross products (..., n1 - 1, n2 - 1, 4) of every cell of (..., n1, n2, k) grids, signed."""
-    x, y = flat[..., 0], flat[..., 1]
-    abx, aby = x[..., 1:, :-1] - x[..., :-1, :-1], y[..., 1:, :-1] - y[..., :-1, :-1]
-    adx, ady = x[..., :-1, 1:] - x[..., :-1, :-1], y[..., :-1, 1:] - y[..., :-1, :-1]
-    bcx, bcy = x[..., 1:, 1:] - x[..., 1:, :-1], y[..., 1:, 1:] - y[..., 1:, :-1]
-    dcx, dcy = x[..., 1:, 1:] - x[..., :-1, 1:], y[..., 1:, 1:] - y[..., :-1, 1:]
-    corners = [abx * ady - aby * adx, abx * bcy - aby * bcx, dcx * bcy - dcy * bcx, dcx * ady - dcy * adx]
-    return sign * np.stack(corners, axis=-1)
 
 
 #: Sweeps between fold and convergence checks of the Winslow iteration, and the largest
@@ -365,214 +425,3 @@ def _winslow_sweeps(flat: np.ndarray) -> np.ndarray:
         if best_folds == 0 or moved <= UNTANGLE_TOLERANCE * extent:
             break
     return best.transpose(1, 2, 0).copy()
-
-
-@lru_cache(maxsize=16)
-def grid_triangles(count_u: int, count_v: int) -> np.ndarray:
-    """Triangles of a ``count_u x count_v`` vertex grid (vertex ``i * count_v + j``), read-only.
-
-    Wound counter-clockwise in (u, v), so each triangle's right-hand normal follows
-    ``S_u x S_v``. Each quad a=(i, j), b=(i+1, j), c=(i+1, j+1), d=(i, j+1) is split along
-    the diagonal through the nearest patch corner: the corner cells of a patch spanning a
-    smooth contour have two nearly collinear boundary edges, and a triangle made of
-    those three boundary points would be a sliver of either orientation.
-
-    Returns
-    -------
-    (2 (count_u - 1) (count_v - 1), 3) int64 ndarray
-    """
-    i, j = np.meshgrid(np.arange(count_u - 1), np.arange(count_v - 1), indexing="ij")
-    a = i * count_v + j
-    b, c, d = a + count_v, a + count_v + 1, a + 1
-    through_ac = ((i < (count_u - 1) / 2) == (j < (count_v - 1) / 2))[..., None]
-    first = np.where(through_ac, np.stack([a, b, c], -1), np.stack([a, b, d], -1))
-    second = np.where(through_ac, np.stack([a, c, d], -1), np.stack([b, c, d], -1))
-    triangles = np.concatenate([first.reshape(-1, 3), second.reshape(-1, 3)]).astype(np.int64)
-    triangles.setflags(write=False)
-    return triangles
-
-
-@lru_cache(maxsize=16)
-def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
-    """``(u, v)`` of every vertex of a uniform ``count_u x count_v`` grid: (n, 2), read-only."""
-    u, v = np.meshgrid(np.linspace(0.0, 1.0, count_u), np.linspace(0.0, 1.0, count_v), indexing="ij")
-    tcoords = np.stack([u.ravel(), v.ravel()], axis=1)
-    tcoords.setflags(write=False)
-    return tcoords
-
-
-def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
-    """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
-
-    Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
-    :func:`grid_tcoords`) are copied from per-resolution templates; points and "Normals"
-    are allocated, not initialised. The field data array "GridShape" holds
-    ``(count_u, count_v)``.
-
-    Returns
-    -------
-    polydata : vtkPolyData
-    points : (count_u, count_v, 3) float64 ndarray
-    normals : (count_u, count_v, 3) float32 ndarray
-        Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
-    """
-    cells_template, tcoords_template = _mesh_templates(count_u, count_v)
-    polydata = vtk.vtkPolyData()
-    vtk_points, points = _new_vtk_array(count_u * count_v, 3)
-    polydata.SetPoints(vtk.vtkPoints())
-    polydata.GetPoints().SetData(vtk_points)
-    cells = vtk.vtkCellArray()
-    cells.DeepCopy(cells_template)
-    polydata.SetPolys(cells)
-    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
-    polydata.GetPointData().SetNormals(vtk_normals)
-    tcoords = vtk.vtkFloatArray()
-    tcoords.DeepCopy(tcoords_template)
-    polydata.GetPointData().SetTCoords(tcoords)
-    grid_shape = vtk.vtkIntArray()
-    grid_shape.SetName(GRID_SHAPE_ARRAY)
-    grid_shape.InsertNextValue(count_u)
-    grid_shape.InsertNextValue(count_v)
-    polydata.GetFieldData().AddArray(grid_shape)
-    shape = (count_u, count_v, 3)
-    return polydata, points.reshape(shape), normals.reshape(shape)
-
-
-def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
-    """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
-
-    The points are float64, the normals float32, as :func:`grid_mesh` makes them.
-
-    Lets a displayed mesh be updated in place (no allocation) after an edit.
-
-    Raises
-    ------
-    InputError
-        If the mesh is not a ``count_u x count_v`` grid mesh made by :func:`grid_mesh`.
-    """
-    points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
-    normals = polydata.GetPointData().GetNormals() if points is not None else None
-    recorded = polydata.GetFieldData().GetArray(GRID_SHAPE_ARRAY) if points is not None else None
-    count = count_u * count_v
-    if (
-        points is None
-        or recorded is None
-        or recorded.GetNumberOfTuples() != 2
-        or (recorded.GetValue(0), recorded.GetValue(1)) != (count_u, count_v)
-        or normals is None
-        or points.GetNumberOfPoints() != count
-        or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
-        or points.GetData().GetDataType() != vtk.VTK_DOUBLE
-        or normals.GetDataType() != vtk.VTK_FLOAT
-        or normals.GetNumberOfComponents() != 3
-    ):
-        raise InputError(
-            f"the mesh to update is not a {count_u} x {count_v} surface mesh made by mesh(): "
-            "mesh with the same resolution first, or leave 'into' out"
-        )
-    shape = (count_u, count_v, 3)
-    return (
-        numpy_support.vtk_to_numpy(points.GetData()).reshape(shape),
-        numpy_support.vtk_to_numpy(normals).reshape(shape),
-    )
-
-
-def grid_normals(points: np.ndarray, du: np.ndarray, dv: np.ndarray, *, out: np.ndarray) -> None:
-    """Unit vertex normals ``S_u x S_v / |S_u x S_v|`` of a grid mesh, written into ``out``.
-
-    Parameters
-    ----------
-    points : (R_u, R_v, 3) float ndarray
-        Grid vertices.
-    du, dv : (3, R_u, R_v) float ndarrays
-        Partial derivatives at the vertices, coordinate axis first.
-    out : (R_u, R_v, 3) float ndarray
-        Receives the normals.
-
-    Notes
-    -----
-    Where the analytic normal is undefined, or opposes the normal of the vertex's cell
-    on the boundary ring, the cell's normal is used: at the corners of a patch spanning
-    a smooth contour ``S_u`` and ``S_v`` are antiparallel, so there the analytic normal
-    has no reliable direction (corners always take their cell's).
-    """
-    normals = np.empty(du.shape)
-    normals[0] = du[1] * dv[2] - du[2] * dv[1]
-    normals[1] = du[2] * dv[0] - du[0] * dv[2]
-    normals[2] = du[0] * dv[1] - du[1] * dv[0]
-    length = np.sqrt(np.einsum("kij,kij->ij", normals, normals))
-    _repair_mesh_normals(points, normals, length)
-    np.divide(normals, length, out=out.transpose(2, 0, 1))
-
-
-def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.ndarray) -> None:
-    """Replace undefined or cell-contradicting vertex normals (in place) by their cell's.
-
-    ``points`` (R_u, R_v, 3); ``normals`` (3, R_u, R_v) not normalised; ``length`` their
-    norms, updated with them. The cell of vertex (i, j) is (min(i, R_u - 2), min(j, R_v - 2));
-    its normal is the cross product of its diagonals (the bilinear cell's normal at its
-    centre). Checked: the boundary ring, where a patch spanning a smooth contour
-    degenerates (its corners are always replaced), and vertices with a vanishing analytic
-    normal; inside, S_u x S_v is the surface's own normal.
-    """
-    i, j, replace_always = _boundary_ring(*points.shape[:2])
-    tiny = 1e-12 * max(float(length.max()), 1e-300)
-    if length.min() <= tiny:
-        degenerate_i, degenerate_j = np.nonzero(length <= tiny)
-        i, j = np.concatenate([i, degenerate_i]), np.concatenate([j, degenerate_j])
-        replace_always = np.concatenate([replace_always, np.ones(len(degenerate_i), dtype=bool)])
-    ci, cj = np.minimum(i, points.shape[0] - 2), np.minimum(j, points.shape[1] - 2)
-    cells = np.cross(points[ci + 1, cj + 1] - points[ci, cj], points[ci, cj + 1] - points[ci + 1, cj])
-    bad = replace_always | (np.einsum("ki,ik->i", normals[:, i, j], cells) <= 0.0)
-    normals[:, i[bad], j[bad]] = cells[bad].T
-    length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
-
-
-def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):
-    """A new VTK array (float64 by default) and a writeable numpy view of its memory (n, components)."""
-    array = kind()
-    array.SetNumberOfComponents(components)
-    array.SetNumberOfTuples(tuples)
-    if name:
-        array.SetName(name)
-    return array, numpy_support.vtk_to_numpy(array)
-
-
-@lru_cache(maxsize=16)
-def _mesh_templates(count_u: int, count_v: int):
-    """Triangle cells and (u, v) texture coordinates of a grid mesh; copied into each mesh.
-
-    The cells use 32-bit storage and the texture coordinates float32: half the memory a
-    new mesh has to fill (its cost is mostly first touches of fresh pages).
-    """
-    triangles = grid_triangles(count_u, count_v)
-    if count_u * count_v >= 2**31:
-        return polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys(), _tcoords(
-            count_u, count_v
-        )
-    cells = vtk.vtkCellArray()
-    offsets = np.arange(0, triangles.size + 1, 3, dtype=np.int32)
-    cells.SetData(
-        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=vtk.VTK_TYPE_INT32),
-        numpy_support.numpy_to_vtk(
-            triangles.ravel().astype(np.int32), deep=True, array_type=vtk.VTK_TYPE_INT32
-        ),
-    )
-    return cells, _tcoords(count_u, count_v)
-
-
-def _tcoords(count_u: int, count_v: int) -> vtk.vtkFloatArray:
-    tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v).astype(np.float32), deep=True)
-    tcoords.SetName("TCoords")
-    return tcoords
-
-
-@lru_cache(maxsize=16)
-def _boundary_ring(count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Indices (i, j) of the boundary vertices of a grid, and which of them are corners."""
-    ring = np.zeros((count_u, count_v), dtype=bool)
-    ring[[0, -1], :] = True
-    ring[:, [0, -1]] = True
-    i, j = np.nonzero(ring)
-    corner = ((i == 0) | (i == count_u - 1)) & ((j == 0) | (j == count_v - 1))
-    return i, j, corner

@@ -29,6 +29,7 @@ from ..errors import InputError
 from ..kernels.bspline import (
     approximation_knots,
     basis_matrix,
+    bernstein_fit_basis,
     bernstein_matrix,
     bezier_knots,
     evaluation_params,
@@ -40,7 +41,7 @@ from ..kernels.bspline import (
     validate_knots,
 )
 from ..kernels.geometry import as_points
-from ..kernels.grids import grid_mesh, grid_mesh_views, grid_normals
+from ..kernels.gridmesh import grid_mesh, grid_mesh_views, grid_normals, polynomial_mesh
 
 __all__ = [
     "BezierSurface",
@@ -208,8 +209,13 @@ class _TensorProductSurface:
             polydata, points, normals = grid_mesh(count_u, count_v)
         else:
             polydata, (points, normals) = into, grid_mesh_views(into, count_u, count_v)
-        _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
-        grid_normals(points, du, dv, out=normals)
+        if self.weights is None:
+            polynomial_mesh(
+                self.control_points, bases, points, normals, bezier=isinstance(self, BezierSurface)
+            )
+        else:
+            _, du, dv = self._components(*bases, grid=True, points_out=points.transpose(2, 0, 1))
+            grid_normals(points, du, dv, out=normals)
         if into is not None:
             polydata.GetPoints().Modified()
             polydata.GetPointData().GetNormals().Modified()
@@ -487,9 +493,12 @@ def fit_bezier(grid, *, degree=(3, 3), params=None) -> BezierSurface:
     points, u, v = grid_and_params(grid, params)
     p, q = int_pair(degree, "degree", minimum=1)
     _check_size(points, (p + 1, q + 1), "degree", (p, q))
-    with single_threaded_blas():  # least squares with 4 unknowns per row: small matrices
-        control = separable_lstsq(points, bernstein_matrix(u, p), bernstein_matrix(v, q))
-        return _with_fit_stats(BezierSurface(control), points, u, v)
+    n1, n2 = points.shape[:2]  # pseudo-inverses cached per parameters (a filled grid's: uniform)
+    (bu, pinv_u), (bv, pinv_v) = bernstein_fit_basis(u.tobytes(), p), bernstein_fit_basis(v.tobytes(), q)
+    with single_threaded_blas():  # products with 4 rows or columns: small matrices
+        control = np.matmul(pinv_v, (pinv_u @ points.reshape(n1, -1)).reshape(p + 1, n2, 3))
+        fitted = (bu @ np.matmul(bv, control).reshape(p + 1, -1)).reshape(points.shape)
+    return _with_distances(BezierSurface(control), np.linalg.norm(fitted - points, axis=-1))
 
 
 def fit_bspline(
@@ -573,10 +582,11 @@ def _check_size(points: np.ndarray, needed: tuple[int, int], what: str, value) -
 
 
 def _with_fit_stats(surface, points: np.ndarray, u: np.ndarray, v: np.ndarray):
-    distances = np.linalg.norm(surface.evaluate(u, v, grid=True) - points, axis=-1)
-    return replace(
-        surface, fit_rms_mm=float(np.sqrt(np.mean(distances**2))), fit_max_mm=float(distances.max())
-    )
+    return _with_distances(surface, np.linalg.norm(surface.evaluate(u, v, grid=True) - points, axis=-1))
+
+
+def _with_distances(surface, distances: np.ndarray):
+    return replace(surface, fit_rms_mm=float(np.sqrt(np.mean(distances**2))), fit_max_mm=float(distances.max()))
 
 
 @lru_cache(maxsize=64)
