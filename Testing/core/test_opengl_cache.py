@@ -77,7 +77,7 @@ def test_another_key_does_not_see_the_entry(cache_dir, tmp_path, monkeypatch):
     monkeypatch.delenv("VTK_DEFAULT_OPENGL_WINDOW")
     assert opengl._cached_backend() == "vtkOSOpenGLRenderWindow"
     key = opengl._cache_key()
-    for part in (opengl.vtk.vtkVersion.GetVTKVersion(), sys.executable, opengl._PROBE_VERSION):
+    for part in (opengl.vtkVersion.GetVTKVersion(), sys.executable, opengl._PROBE_VERSION):
         assert part in key
 
 

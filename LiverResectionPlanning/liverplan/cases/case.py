@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 
@@ -54,7 +54,7 @@ class Case:
     """
 
     name: str
-    liver: vtk.vtkPolyData
+    liver: vtkPolyData
     tumours: list = field(default_factory=list)
     vessels: dict = field(default_factory=dict)
     liver_label: sitk.Image | None = None

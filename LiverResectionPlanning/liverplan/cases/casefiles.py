@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.geometry import (
@@ -338,7 +338,7 @@ def _check_inside(tumours, liver: np.ndarray) -> None:
             )
 
 
-def _check_agreement(mesh: vtk.vtkPolyData, label: sitk.Image, mesh_path, label_path) -> None:
+def _check_agreement(mesh: vtkPolyData, label: sitk.Image, mesh_path, label_path) -> None:
     """Refuse a liver mesh and a liver label of the same case that do not describe one liver."""
     from ..kernels.geometry import centre_of_mass, enclosed_volume_mm3
 
@@ -412,7 +412,7 @@ def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.isin(array, values)
 
 
-def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData:
+def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtkPolyData:
     """The surface of a label's voxels (:func:`surface_from_label`), made on the label's box.
 
     ``box`` ((z, y, x) slices holding every voxel of ``values``) spares the scan of the whole

@@ -18,7 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonCore import vtkObject, vtkOutputWindow
+from vtkmodules.vtkCommonDataModel import vtkPolyData
+from vtkmodules.vtkCommonMisc import vtkErrorCode
+from vtkmodules.vtkIOGeometry import vtkOBJReader, vtkOBJWriter, vtkSTLReader, vtkSTLWriter
+from vtkmodules.vtkIOLegacy import vtkPolyDataReader, vtkPolyDataWriter
+from vtkmodules.vtkIOPLY import vtkPLYReader, vtkPLYWriter
+from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLPolyDataWriter
 
 from ..errors import InputError
 from ..kernels.geometry import clean_triangulate, points_of
@@ -50,11 +56,11 @@ MESH_SUFFIXES = (".vtk", ".vtp", ".stl", ".ply", ".obj")
 IMAGE_SUFFIXES = (".seg.nrrd", ".nrrd", ".nhdr", ".nii.gz", ".nii", ".mha", ".mhd")
 
 _MESH_READERS = {
-    ".vtk": vtk.vtkPolyDataReader,
-    ".vtp": vtk.vtkXMLPolyDataReader,
-    ".stl": vtk.vtkSTLReader,
-    ".ply": vtk.vtkPLYReader,
-    ".obj": vtk.vtkOBJReader,
+    ".vtk": vtkPolyDataReader,
+    ".vtp": vtkXMLPolyDataReader,
+    ".stl": vtkSTLReader,
+    ".ply": vtkPLYReader,
+    ".obj": vtkOBJReader,
 }
 
 
@@ -104,19 +110,19 @@ class _VtkErrorCatcher:
     @contextlib.contextmanager
     def watching(self, algorithm) -> Iterator[None]:
         tags = [algorithm.AddObserver("ErrorEvent", self), algorithm.AddObserver("WarningEvent", self)]
-        output_window = vtk.vtkOutputWindow.GetInstance()
-        previous = vtk.vtkObject.GetGlobalWarningDisplay()
-        vtk.vtkObject.GlobalWarningDisplayOff()
+        output_window = vtkOutputWindow.GetInstance()
+        previous = vtkObject.GetGlobalWarningDisplay()
+        vtkObject.GlobalWarningDisplayOff()
         try:
             yield
         finally:
-            vtk.vtkObject.SetGlobalWarningDisplay(previous)
+            vtkObject.SetGlobalWarningDisplay(previous)
             for tag in tags:
                 algorithm.RemoveObserver(tag)
             del output_window
 
 
-def read_mesh(path, *, min_triangles: int = 1) -> vtk.vtkPolyData:
+def read_mesh(path, *, min_triangles: int = 1) -> vtkPolyData:
     """Read a triangle mesh (.vtk, .vtp, .stl, .ply, .obj) and check it.
 
     Polygons are triangulated and duplicate points merged. The file's coordinates are taken
@@ -201,16 +207,16 @@ def write_text(path, text: str) -> Path:
     return Path(path)
 
 
-def write_mesh(polydata: vtk.vtkPolyData, path) -> Path:
+def write_mesh(polydata: vtkPolyData, path) -> Path:
     """Write a mesh atomically; the format follows the suffix (.vtk, .vtp, .stl, .ply, .obj)."""
     path = Path(path)
     suffix = _suffix(path, MESH_SUFFIXES)
     writers = {
-        ".vtk": vtk.vtkPolyDataWriter,
-        ".vtp": vtk.vtkXMLPolyDataWriter,
-        ".stl": vtk.vtkSTLWriter,
-        ".ply": vtk.vtkPLYWriter,
-        ".obj": vtk.vtkOBJWriter,
+        ".vtk": vtkPolyDataWriter,
+        ".vtp": vtkXMLPolyDataWriter,
+        ".stl": vtkSTLWriter,
+        ".ply": vtkPLYWriter,
+        ".obj": vtkOBJWriter,
     }
     if suffix not in writers:
         raise InputError(f"{path}: unknown mesh format {suffix!r}; use one of {', '.join(MESH_SUFFIXES)}")
@@ -228,7 +234,7 @@ def write_mesh(polydata: vtk.vtkPolyData, path) -> Path:
         with catcher.watching(writer):
             status = writer.Write()
         if status != 1 or writer.GetErrorCode() != 0 or catcher.messages:
-            code = vtk.vtkErrorCode.GetStringFromErrorCode(writer.GetErrorCode())
+            code = vtkErrorCode.GetStringFromErrorCode(writer.GetErrorCode())
             raise InputError(f"{path}: could not write the mesh ({code}): free disk space or choose another --out")
     return path
 

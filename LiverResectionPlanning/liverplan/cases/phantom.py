@@ -12,7 +12,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
+from vtkmodules.vtkFiltersSources import vtkCylinderSource, vtkSphereSource
 
 from ..errors import InputError
 from ..kernels.geometry import as_points, clean_triangulate, points_of, polydata_from_arrays, triangles_of
@@ -30,13 +31,13 @@ __all__ = [
 DEFAULT_TUMOURS = (((30.0, -15.0, 10.0), 15.0),)
 
 
-def sphere_mesh(center, radius: float, *, resolution: int = 64, semi_axes=None) -> vtk.vtkPolyData:
+def sphere_mesh(center, radius: float, *, resolution: int = 64, semi_axes=None) -> vtkPolyData:
     """Closed triangulated sphere (or axis-aligned ellipsoid with ``semi_axes``).
 
     ``resolution`` is the number of meridians; the number of parallels is half of it.
     Vertices lie exactly on the analytic surface; outward normals.
     """
-    source = vtk.vtkSphereSource()
+    source = vtkSphereSource()
     source.SetRadius(1.0)
     source.SetThetaResolution(int(resolution))
     source.SetPhiResolution(max(8, int(resolution) // 2))
@@ -49,14 +50,14 @@ def sphere_mesh(center, radius: float, *, resolution: int = 64, semi_axes=None) 
     return polydata_from_arrays(points * scale + np.asarray(center, dtype=np.float64), triangles_of(unit))
 
 
-def cylinder_mesh(start, end, radius: float, *, resolution: int = 32) -> vtk.vtkPolyData:
+def cylinder_mesh(start, end, radius: float, *, resolution: int = 32) -> vtkPolyData:
     """Closed capped cylinder (a straight vessel) from ``start`` to ``end``."""
     start, end = (np.asarray(p, dtype=np.float64) for p in (start, end))
     axis = end - start
     length = float(np.linalg.norm(axis))
     if length == 0:
         raise InputError("cylinder_mesh: start and end are the same point")
-    source = vtk.vtkCylinderSource()
+    source = vtkCylinderSource()
     source.SetRadius(radius)
     source.SetHeight(length)
     source.SetResolution(resolution)
@@ -151,7 +152,7 @@ def _truth(liver_ml: float, tumour_list, semi_axes: np.ndarray, center: np.ndarr
     }
 
 
-def _default_vessels(center: np.ndarray, semi_axes: np.ndarray) -> dict[str, vtk.vtkPolyData]:
+def _default_vessels(center: np.ndarray, semi_axes: np.ndarray) -> dict[str, vtkPolyData]:
     """Two straight vessels crossing the liver: a portal branch along x, a hepatic vein along z."""
     a, b, c = semi_axes
     portal = cylinder_mesh(center + [-1.1 * a, -0.3 * b, -0.2 * c], center + [1.1 * a, -0.3 * b, -0.2 * c], 5.0)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from .distance import triangle_mesh
@@ -446,7 +446,7 @@ def mirrors(image: sitk.Image) -> bool:
     return bool(np.linalg.det(index_to_physical_matrix(image)[:3, :3]) < 0)
 
 
-def barrier_mask(surface: vtk.vtkPolyData, reference: sitk.Image) -> sitk.Image:
+def barrier_mask(surface: vtkPolyData, reference: sitk.Image) -> sitk.Image:
     """The resection surface rasterised as a gap-free barrier on a grid.
 
     A voxel is barrier when, for some crossing of the surface with a segment joining two

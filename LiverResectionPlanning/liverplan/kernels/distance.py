@@ -15,9 +15,11 @@ import atexit
 from collections import OrderedDict
 
 import numpy as np
-import vtk
 from scipy.spatial import cKDTree
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import vtkDoubleArray
+from vtkmodules.vtkCommonDataModel import vtkPolyData
+from vtkmodules.vtkFiltersCore import vtkClipPolyData, vtkImplicitPolyDataDistance, vtkTriangleFilter
 
 from ..errors import InputError
 from .geometry import as_points, clean_triangulate, points_of, triangles_of
@@ -32,8 +34,8 @@ _closed_surfaces: OrderedDict = OrderedDict()
 atexit.register(_closed_surfaces.clear)
 
 
-def triangle_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
-    if not isinstance(polydata, vtk.vtkPolyData):
+def triangle_mesh(polydata, what: str) -> tuple[vtkPolyData, np.ndarray, np.ndarray]:
+    if not isinstance(polydata, vtkPolyData):
         raise InputError(f"{what} must be a vtkPolyData triangle mesh, got {type(polydata).__name__}")
     try:
         triangles = triangles_of(polydata)
@@ -48,7 +50,7 @@ def triangle_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.
     return polydata, points, triangles
 
 
-def _closed_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray, np.ndarray]:
+def _closed_mesh(polydata, what: str) -> tuple[vtkPolyData, np.ndarray, np.ndarray, np.ndarray]:
     """A closed triangle mesh: the mesh, its points, triangles and unique edges."""
     polydata, points, triangles = triangle_mesh(polydata, what)
     keys, counts, base = _edge_keys(triangles)
@@ -60,7 +62,7 @@ def _closed_mesh(polydata, what: str) -> tuple[vtk.vtkPolyData, np.ndarray, np.n
 
 
 def mesh_list(meshes, what: str) -> list:
-    if isinstance(meshes, vtk.vtkPolyData):
+    if isinstance(meshes, vtkPolyData):
         return [meshes]
     try:
         return list(meshes)
@@ -70,17 +72,17 @@ def mesh_list(meshes, what: str) -> list:
         ) from None
 
 
-def _implicit_distance(polydata: vtk.vtkPolyData) -> vtk.vtkImplicitPolyDataDistance:
-    distance = vtk.vtkImplicitPolyDataDistance()
+def _implicit_distance(polydata: vtkPolyData) -> vtkImplicitPolyDataDistance:
+    distance = vtkImplicitPolyDataDistance()
     distance.SetInput(polydata)
     return distance
 
 
-def exact_signed(distance: vtk.vtkImplicitPolyDataDistance, points: np.ndarray) -> np.ndarray:
+def exact_signed(distance: vtkImplicitPolyDataDistance, points: np.ndarray) -> np.ndarray:
     """Exact signed distances of points (negative inside), one C++ loop."""
     if len(points) == 0:
         return np.zeros(0)
-    values = vtk.vtkDoubleArray()
+    values = vtkDoubleArray()
     distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(points), deep=True), values)
     return numpy_support.vtk_to_numpy(values).astype(np.float64, copy=True)
 
@@ -154,7 +156,7 @@ def closed_surface(polydata, what: str) -> ClosedSurface:
     the first exact distance) are what a re-evaluation after an edit would otherwise
     rebuild each time; the cache keeps the last ``CLOSED_SURFACE_CACHE_SIZE`` meshes.
     """
-    if not isinstance(polydata, vtk.vtkPolyData):
+    if not isinstance(polydata, vtkPolyData):
         return ClosedSurface(polydata, what)  # raises the usual InputError
     key = (id(polydata), polydata.GetMTime())
     entry = _closed_surfaces.get(key)
@@ -169,7 +171,7 @@ def closed_surface(polydata, what: str) -> ClosedSurface:
     return solid
 
 
-def signed_distances(points, closed_mesh: vtk.vtkPolyData, *, band_mm: float | None = None) -> np.ndarray:
+def signed_distances(points, closed_mesh: vtkPolyData, *, band_mm: float | None = None) -> np.ndarray:
     """Exact signed distances of points to a closed triangle mesh (negative inside).
 
     Parameters
@@ -407,7 +409,7 @@ def vertex_bands(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return band
 
 
-def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
+def clip_inside(surface: vtkPolyData, closed_mesh: vtkPolyData) -> vtkPolyData:
     """The part of a surface inside a closed mesh (e.g. the resection surface inside the
     liver), cut along the mesh by linear interpolation of the exact signed distance."""
     surface, points, _ = triangle_mesh(surface, "the resection surface")
@@ -416,7 +418,7 @@ def clip_inside(surface: vtk.vtkPolyData, closed_mesh: vtk.vtkPolyData) -> vtk.v
     return clip_by_values(surface, values)
 
 
-def longest_edge(surface: vtk.vtkPolyData) -> float:
+def longest_edge(surface: vtkPolyData) -> float:
     return longest_edge_of(points_of(surface), triangles_of(surface))
 
 
@@ -427,24 +429,24 @@ def longest_edge_of(points: np.ndarray, triangles: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2))) * (1 + 1e-9)
 
 
-def clip_by_values(surface: vtk.vtkPolyData, values: np.ndarray) -> vtk.vtkPolyData:
+def clip_by_values(surface: vtkPolyData, values: np.ndarray) -> vtkPolyData:
     """Keep the part of the surface where the interpolated values are <= 0."""
-    copy = vtk.vtkPolyData()
+    copy = vtkPolyData()
     copy.ShallowCopy(surface)
     scalars = numpy_support.numpy_to_vtk(values, deep=True)
     scalars.SetName("_clip_values")
     copy.GetPointData().SetScalars(scalars)
-    clip = vtk.vtkClipPolyData()
+    clip = vtkClipPolyData()
     clip.SetInputData(copy)
     clip.SetValue(0.0)
     clip.InsideOutOn()
     clip.Update()
-    triangulate = vtk.vtkTriangleFilter()
+    triangulate = vtkTriangleFilter()
     triangulate.SetInputConnection(clip.GetOutputPort())
     triangulate.PassLinesOff()
     triangulate.PassVertsOff()
     triangulate.Update()
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.ShallowCopy(triangulate.GetOutput())
     output.GetPointData().RemoveArray("_clip_values")
     return output

@@ -10,8 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import VTK_UNSIGNED_CHAR, vtkPoints
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkImageData, vtkPolyData
+from vtkmodules.vtkFiltersCore import (
+    vtkCleanPolyData,
+    vtkDecimatePro,
+    vtkPolyDataConnectivityFilter,
+    vtkPolyDataNormals,
+    vtkReverseSense,
+    vtkTriangleFilter,
+    vtkWindowedSincPolyDataFilter,
+)
+from vtkmodules.vtkFiltersGeneral import vtkDiscreteFlyingEdges3D
+from vtkmodules.vtkImagingStencil import vtkImageStencil, vtkPolyDataToImageStencil
 
 from ..errors import InputError
 
@@ -77,7 +89,7 @@ def as_points(points, name: str = "points", *, min_count: int = 1) -> np.ndarray
     return array
 
 
-def polydata_from_arrays(points, triangles=None, *, lines=None) -> vtk.vtkPolyData:
+def polydata_from_arrays(points, triangles=None, *, lines=None) -> vtkPolyData:
     """Build a vtkPolyData from points and triangles (and/or polylines).
 
     Parameters
@@ -89,8 +101,8 @@ def polydata_from_arrays(points, triangles=None, *, lines=None) -> vtk.vtkPolyDa
         Each an ordered polyline of vertex indices (repeat the first index to close it).
     """
     points = as_points(points, min_count=0)
-    polydata = vtk.vtkPolyData()
-    vtk_points = vtk.vtkPoints()
+    polydata = vtkPolyData()
+    vtk_points = vtkPoints()
     vtk_points.SetData(numpy_support.numpy_to_vtk(points, deep=True))
     polydata.SetPoints(vtk_points)
     if triangles is not None:
@@ -106,8 +118,8 @@ def polydata_from_arrays(points, triangles=None, *, lines=None) -> vtk.vtkPolyDa
     return polydata
 
 
-def _cell_array(connectivity: np.ndarray, offsets: np.ndarray) -> vtk.vtkCellArray:
-    cells = vtk.vtkCellArray()
+def _cell_array(connectivity: np.ndarray, offsets: np.ndarray) -> vtkCellArray:
+    cells = vtkCellArray()
     cells.SetData(
         numpy_support.numpy_to_vtkIdTypeArray(np.ascontiguousarray(offsets, dtype=np.int64), deep=True),
         numpy_support.numpy_to_vtkIdTypeArray(np.ascontiguousarray(connectivity, dtype=np.int64), deep=True),
@@ -115,7 +127,7 @@ def _cell_array(connectivity: np.ndarray, offsets: np.ndarray) -> vtk.vtkCellArr
     return cells
 
 
-def points_of(polydata: vtk.vtkPolyData) -> np.ndarray:
+def points_of(polydata: vtkPolyData) -> np.ndarray:
     """The points of a vtkPolyData as a new (n, 3) float64 array."""
     vtk_points = polydata.GetPoints()
     if vtk_points is None or vtk_points.GetNumberOfPoints() == 0:
@@ -123,7 +135,7 @@ def points_of(polydata: vtk.vtkPolyData) -> np.ndarray:
     return numpy_support.vtk_to_numpy(vtk_points.GetData()).astype(np.float64, copy=True)
 
 
-def triangles_of(polydata: vtk.vtkPolyData) -> np.ndarray:
+def triangles_of(polydata: vtkPolyData) -> np.ndarray:
     """The polygons of a vtkPolyData as an (m, 3) int64 array; all must be triangles."""
     polys = polydata.GetPolys()
     if polys is None or polys.GetNumberOfCells() == 0:
@@ -134,7 +146,7 @@ def triangles_of(polydata: vtk.vtkPolyData) -> np.ndarray:
     return numpy_support.vtk_to_numpy(polys.GetConnectivityArray()).astype(np.int64).reshape(-1, 3)
 
 
-def lines_of(polydata: vtk.vtkPolyData) -> list[np.ndarray]:
+def lines_of(polydata: vtkPolyData) -> list[np.ndarray]:
     """The polylines of a vtkPolyData, each an int64 array of point indices."""
     lines = polydata.GetLines()
     if lines is None or lines.GetNumberOfCells() == 0:
@@ -144,25 +156,25 @@ def lines_of(polydata: vtk.vtkPolyData) -> list[np.ndarray]:
     return [connectivity[a:b] for a, b in zip(offsets[:-1], offsets[1:])]
 
 
-def clean_triangulate(polydata: vtk.vtkPolyData, *, tolerance: float = 0.0) -> vtk.vtkPolyData:
+def clean_triangulate(polydata: vtkPolyData, *, tolerance: float = 0.0) -> vtkPolyData:
     """Merge duplicate points, drop degenerate cells and split polygons into triangles."""
-    triangulate = vtk.vtkTriangleFilter()
+    triangulate = vtkTriangleFilter()
     triangulate.SetInputData(polydata)
     triangulate.PassLinesOff()
     triangulate.PassVertsOff()
-    clean = vtk.vtkCleanPolyData()
+    clean = vtkCleanPolyData()
     clean.SetInputConnection(triangulate.GetOutputPort())
     clean.SetTolerance(tolerance)
     clean.PointMergingOn()
     clean.ConvertLinesToPointsOff()
     clean.ConvertPolysToLinesOff()
     clean.Update()
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.ShallowCopy(clean.GetOutput())
     return output
 
 
-def edge_counts(polydata: vtk.vtkPolyData) -> dict[str, int]:
+def edge_counts(polydata: vtkPolyData) -> dict[str, int]:
     """Count the boundary (one triangle) and non-manifold (three or more) edges."""
     triangles = triangles_of(polydata)
     if len(triangles) == 0:
@@ -176,7 +188,7 @@ def edge_counts(polydata: vtk.vtkPolyData) -> dict[str, int]:
     }
 
 
-def is_closed(polydata: vtk.vtkPolyData) -> bool:
+def is_closed(polydata: vtkPolyData) -> bool:
     """True when every edge is shared by exactly two triangles (a watertight 2-manifold)."""
     counts = edge_counts(polydata)
     return counts["edges"] > 0 and counts["boundary"] == 0 and counts["non_manifold"] == 0
@@ -187,7 +199,7 @@ def _signed_tetra_volumes(points: np.ndarray, triangles: np.ndarray) -> np.ndarr
     return np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
 
 
-def enclosed_volume_mm3(polydata: vtk.vtkPolyData) -> float:
+def enclosed_volume_mm3(polydata: vtkPolyData) -> float:
     """Volume enclosed by a closed triangle mesh (divergence theorem), in mm^3.
 
     The absolute value is returned, so the triangles' orientation does not matter as long
@@ -201,7 +213,7 @@ def enclosed_volume_mm3(polydata: vtk.vtkPolyData) -> float:
     return float(abs(_signed_tetra_volumes(centred, triangles).sum()))
 
 
-def centre_of_mass(polydata: vtk.vtkPolyData) -> np.ndarray:
+def centre_of_mass(polydata: vtkPolyData) -> np.ndarray:
     """Centre of mass of the solid a closed triangle mesh encloses, in mm.
 
     Falls back to the mean vertex when the mesh encloses no volume (an open patch).
@@ -222,8 +234,8 @@ def centre_of_mass(polydata: vtk.vtkPolyData) -> np.ndarray:
     return origin + (volumes[:, None] * centroids).sum(axis=0) / total
 
 
-def _connected_regions(polydata: vtk.vtkPolyData) -> tuple[vtk.vtkPolyData, np.ndarray]:
-    connectivity = vtk.vtkPolyDataConnectivityFilter()
+def _connected_regions(polydata: vtkPolyData) -> tuple[vtkPolyData, np.ndarray]:
+    connectivity = vtkPolyDataConnectivityFilter()
     connectivity.SetInputData(polydata)
     connectivity.SetExtractionModeToAllRegions()
     connectivity.ColorRegionsOn()
@@ -237,7 +249,7 @@ def _connected_regions(polydata: vtk.vtkPolyData) -> tuple[vtk.vtkPolyData, np.n
     return output, region_of_cell.astype(np.int64)
 
 
-def region_volumes_mm3(polydata: vtk.vtkPolyData) -> np.ndarray:
+def region_volumes_mm3(polydata: vtkPolyData) -> np.ndarray:
     """Enclosed volume of each connected region (in the connectivity filter's order)."""
     output, region_of_cell = _connected_regions(polydata)
     points, triangles = points_of(output), triangles_of(output)
@@ -247,14 +259,14 @@ def region_volumes_mm3(polydata: vtk.vtkPolyData) -> np.ndarray:
     return np.abs(np.bincount(region_of_cell, weights=tetra, minlength=n_regions))
 
 
-def _keep_regions(polydata: vtk.vtkPolyData, keep: np.ndarray) -> vtk.vtkPolyData:
+def _keep_regions(polydata: vtkPolyData, keep: np.ndarray) -> vtkPolyData:
     output, region_of_cell = _connected_regions(polydata)
     triangles = triangles_of(output)[np.isin(region_of_cell, keep)]
     used, inverse = np.unique(triangles, return_inverse=True)
     return polydata_from_arrays(points_of(output)[used], inverse.reshape(-1, 3))
 
 
-def largest_region(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
+def largest_region(polydata: vtkPolyData) -> vtkPolyData:
     """The connected region that encloses the largest volume."""
     volumes = region_volumes_mm3(polydata)
     if len(volumes) == 0:
@@ -262,7 +274,7 @@ def largest_region(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
     return _keep_regions(polydata, np.array([int(np.argmax(volumes))]))
 
 
-def drop_small_regions(polydata: vtk.vtkPolyData, *, min_volume_mm3: float = 1.0) -> vtk.vtkPolyData:
+def drop_small_regions(polydata: vtkPolyData, *, min_volume_mm3: float = 1.0) -> vtkPolyData:
     """Remove connected regions enclosing less than ``min_volume_mm3`` (slivers, specks)."""
     volumes = region_volumes_mm3(polydata)
     keep = np.flatnonzero(volumes >= min_volume_mm3)
@@ -273,7 +285,7 @@ def drop_small_regions(polydata: vtk.vtkPolyData, *, min_volume_mm3: float = 1.0
     return _keep_regions(polydata, keep)
 
 
-def split_regions(polydata: vtk.vtkPolyData, *, min_volume_mm3: float = 1.0) -> list[vtk.vtkPolyData]:
+def split_regions(polydata: vtkPolyData, *, min_volume_mm3: float = 1.0) -> list[vtkPolyData]:
     """Each connected region enclosing at least ``min_volume_mm3``, as its own mesh
     (e.g. one mesh per tumour from a file holding several), largest first."""
     volumes = region_volumes_mm3(polydata)
@@ -292,7 +304,7 @@ def ras_to_lps(points) -> np.ndarray:
     return as_points(points) @ LPS_TO_RAS
 
 
-def flip_frame(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
+def flip_frame(polydata: vtkPolyData) -> vtkPolyData:
     """A copy of a mesh converted between LPS and RAS (x and y negated; orientation kept)."""
     matrix = np.eye(4)
     matrix[:3, :3] = LPS_TO_RAS
@@ -324,24 +336,24 @@ def physical_to_index(image: sitk.Image, points) -> np.ndarray:
     return np.linalg.solve(matrix[:3, :3], (as_points(points) - matrix[:3, 3]).T).T
 
 
-def _transform_points(polydata: vtk.vtkPolyData, matrix: np.ndarray) -> vtk.vtkPolyData:
+def _transform_points(polydata: vtkPolyData, matrix: np.ndarray) -> vtkPolyData:
     """Apply a 4x4 affine to the points of a mesh; flips triangles if it mirrors."""
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.DeepCopy(polydata)
     points = points_of(polydata) @ matrix[:3, :3].T + matrix[:3, 3]
     output.GetPoints().SetData(numpy_support.numpy_to_vtk(points, deep=True))
     output.GetPointData().SetNormals(None)
     if np.linalg.det(matrix[:3, :3]) < 0:
-        reverse = vtk.vtkReverseSense()
+        reverse = vtkReverseSense()
         reverse.SetInputData(output)
         reverse.Update()
         output = reverse.GetOutput()
     return output
 
 
-def _sitk_to_vtk_index_image(array_zyx: np.ndarray) -> vtk.vtkImageData:
+def _sitk_to_vtk_index_image(array_zyx: np.ndarray) -> vtkImageData:
     """A vtkImageData in voxel-index space (origin 0, spacing 1) holding an array."""
-    image = vtk.vtkImageData()
+    image = vtkImageData()
     nz, ny, nx = array_zyx.shape
     image.SetDimensions(nx, ny, nz)
     scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(array_zyx).ravel(), deep=True)
@@ -356,7 +368,7 @@ def surface_from_label(
     smoothing_iterations: int = 15,
     pass_band: float = 0.01,
     decimation: float = 0.0,
-) -> vtk.vtkPolyData:
+) -> vtkPolyData:
     """Closed triangle surface of one label, in the image's physical space (the paper's
     model generation: discrete flying edges, windowed-sinc smoothing, decimation).
 
@@ -385,14 +397,14 @@ def surface_from_label(
         raise InputError(f"the label image has no voxel of value {value}")
     # Pad by one voxel so a label touching the image border still gives a closed surface.
     padded = np.pad(mask, 1)
-    flying_edges = vtk.vtkDiscreteFlyingEdges3D()
+    flying_edges = vtkDiscreteFlyingEdges3D()
     flying_edges.SetInputData(_sitk_to_vtk_index_image(padded))
     flying_edges.SetValue(0, 1)
     flying_edges.ComputeNormalsOff()
     flying_edges.ComputeGradientsOff()
     last = flying_edges
     if smoothing_iterations > 0:
-        smoother = vtk.vtkWindowedSincPolyDataFilter()
+        smoother = vtkWindowedSincPolyDataFilter()
         smoother.SetInputConnection(last.GetOutputPort())
         smoother.SetNumberOfIterations(smoothing_iterations)
         smoother.SetPassBand(pass_band)
@@ -402,7 +414,7 @@ def surface_from_label(
         smoother.NormalizeCoordinatesOn()
         last = smoother
     if decimation > 0:
-        decimate = vtk.vtkDecimatePro()
+        decimate = vtkDecimatePro()
         decimate.SetInputConnection(last.GetOutputPort())
         decimate.SetTargetReduction(decimation)
         decimate.PreserveTopologyOn()
@@ -418,21 +430,21 @@ def surface_from_label(
     return _with_outward_normals(surface)
 
 
-def _with_outward_normals(surface: vtk.vtkPolyData) -> vtk.vtkPolyData:
-    normals = vtk.vtkPolyDataNormals()
+def _with_outward_normals(surface: vtkPolyData) -> vtkPolyData:
+    normals = vtkPolyDataNormals()
     normals.SetInputData(surface)
     normals.ConsistencyOn()
     normals.AutoOrientNormalsOn()
     normals.SplittingOff()
     normals.ComputeCellNormalsOff()
     normals.Update()
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.ShallowCopy(normals.GetOutput())
     return output
 
 
 def label_from_surface(
-    surface: vtk.vtkPolyData,
+    surface: vtkPolyData,
     reference: sitk.Image,
     *,
     value: int = 1,
@@ -449,17 +461,17 @@ def label_from_surface(
     size = reference.GetSize()
     inverse = np.linalg.inv(index_to_physical_matrix(reference))
     in_index_space = _transform_points(surface, inverse)
-    stencil = vtk.vtkPolyDataToImageStencil()
+    stencil = vtkPolyDataToImageStencil()
     stencil.SetInputData(in_index_space)
     stencil.SetOutputOrigin(0.0, 0.0, 0.0)
     stencil.SetOutputSpacing(1.0, 1.0, 1.0)
     stencil.SetOutputWholeExtent(0, size[0] - 1, 0, size[1] - 1, 0, size[2] - 1)
     stencil.SetTolerance(0.0)
-    blank = vtk.vtkImageData()
+    blank = vtkImageData()
     blank.SetExtent(0, size[0] - 1, 0, size[1] - 1, 0, size[2] - 1)
-    blank.AllocateScalars(vtk.VTK_UNSIGNED_CHAR, 1)
+    blank.AllocateScalars(VTK_UNSIGNED_CHAR, 1)
     blank.GetPointData().GetScalars().Fill(0)
-    to_image = vtk.vtkImageStencil()
+    to_image = vtkImageStencil()
     to_image.SetInputData(blank)
     to_image.SetStencilConnection(stencil.GetOutputPort())
     to_image.ReverseStencilOn()

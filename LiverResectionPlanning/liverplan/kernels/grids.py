@@ -15,9 +15,18 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import vtk
 from scipy.linalg import get_lapack_funcs
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import (
+    VTK_DOUBLE,
+    VTK_FLOAT,
+    VTK_TYPE_INT32,
+    vtkDoubleArray,
+    vtkFloatArray,
+    vtkIntArray,
+    vtkPoints,
+)
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 
 from ..errors import InputError
 from .bspline import interpolate_grid
@@ -401,7 +410,7 @@ def grid_tcoords(count_u: int, count_v: int) -> np.ndarray:
     return tcoords
 
 
-def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+def grid_mesh(count_u: int, count_v: int) -> tuple[vtkPolyData, np.ndarray, np.ndarray]:
     """A new triangle mesh of a ``count_u x count_v`` grid, ready to receive its geometry.
 
     Triangles (:func:`grid_triangles`) and texture coordinates ("TCoords", ``(u, v)`` of
@@ -417,19 +426,19 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
         Writeable views of the mesh's point and normal arrays (vertex ``i * count_v + j``).
     """
     cells_template, tcoords_template = _mesh_templates(count_u, count_v)
-    polydata = vtk.vtkPolyData()
+    polydata = vtkPolyData()
     vtk_points, points = _new_vtk_array(count_u * count_v, 3)
-    polydata.SetPoints(vtk.vtkPoints())
+    polydata.SetPoints(vtkPoints())
     polydata.GetPoints().SetData(vtk_points)
-    cells = vtk.vtkCellArray()
+    cells = vtkCellArray()
     cells.DeepCopy(cells_template)
     polydata.SetPolys(cells)
-    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtk.vtkFloatArray)
+    vtk_normals, normals = _new_vtk_array(count_u * count_v, 3, "Normals", vtkFloatArray)
     polydata.GetPointData().SetNormals(vtk_normals)
-    tcoords = vtk.vtkFloatArray()
+    tcoords = vtkFloatArray()
     tcoords.DeepCopy(tcoords_template)
     polydata.GetPointData().SetTCoords(tcoords)
-    grid_shape = vtk.vtkIntArray()
+    grid_shape = vtkIntArray()
     grid_shape.SetName(GRID_SHAPE_ARRAY)
     grid_shape.InsertNextValue(count_u)
     grid_shape.InsertNextValue(count_v)
@@ -438,7 +447,7 @@ def grid_mesh(count_u: int, count_v: int) -> tuple[vtk.vtkPolyData, np.ndarray, 
     return polydata, points.reshape(shape), normals.reshape(shape)
 
 
-def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
+def grid_mesh_views(polydata: vtkPolyData, count_u: int, count_v: int) -> tuple[np.ndarray, np.ndarray]:
     """Writeable views (count_u, count_v, 3) of the points and "Normals" of a mesh from :func:`grid_mesh`.
 
     The points are float64, the normals float32, as :func:`grid_mesh` makes them.
@@ -450,7 +459,7 @@ def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tu
     InputError
         If the mesh is not a ``count_u x count_v`` grid mesh made by :func:`grid_mesh`.
     """
-    points = polydata.GetPoints() if isinstance(polydata, vtk.vtkPolyData) else None
+    points = polydata.GetPoints() if isinstance(polydata, vtkPolyData) else None
     normals = polydata.GetPointData().GetNormals() if points is not None else None
     recorded = polydata.GetFieldData().GetArray(GRID_SHAPE_ARRAY) if points is not None else None
     count = count_u * count_v
@@ -462,8 +471,8 @@ def grid_mesh_views(polydata: vtk.vtkPolyData, count_u: int, count_v: int) -> tu
         or normals is None
         or points.GetNumberOfPoints() != count
         or polydata.GetNumberOfPolys() != 2 * (count_u - 1) * (count_v - 1)
-        or points.GetData().GetDataType() != vtk.VTK_DOUBLE
-        or normals.GetDataType() != vtk.VTK_FLOAT
+        or points.GetData().GetDataType() != VTK_DOUBLE
+        or normals.GetDataType() != VTK_FLOAT
         or normals.GetNumberOfComponents() != 3
     ):
         raise InputError(
@@ -528,7 +537,7 @@ def _repair_mesh_normals(points: np.ndarray, normals: np.ndarray, length: np.nda
     length[i[bad], j[bad]] = np.linalg.norm(cells[bad], axis=1)
 
 
-def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtk.vtkDoubleArray):
+def _new_vtk_array(tuples: int, components: int, name: str | None = None, kind=vtkDoubleArray):
     """A new VTK array (float64 by default) and a writeable numpy view of its memory (n, components)."""
     array = kind()
     array.SetNumberOfComponents(components)
@@ -550,18 +559,18 @@ def _mesh_templates(count_u: int, count_v: int):
         return polydata_from_arrays(np.zeros((count_u * count_v, 3)), triangles).GetPolys(), _tcoords(
             count_u, count_v
         )
-    cells = vtk.vtkCellArray()
+    cells = vtkCellArray()
     offsets = np.arange(0, triangles.size + 1, 3, dtype=np.int32)
     cells.SetData(
-        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=vtk.VTK_TYPE_INT32),
+        numpy_support.numpy_to_vtk(offsets, deep=True, array_type=VTK_TYPE_INT32),
         numpy_support.numpy_to_vtk(
-            triangles.ravel().astype(np.int32), deep=True, array_type=vtk.VTK_TYPE_INT32
+            triangles.ravel().astype(np.int32), deep=True, array_type=VTK_TYPE_INT32
         ),
     )
     return cells, _tcoords(count_u, count_v)
 
 
-def _tcoords(count_u: int, count_v: int) -> vtk.vtkFloatArray:
+def _tcoords(count_u: int, count_v: int) -> vtkFloatArray:
     tcoords = numpy_support.numpy_to_vtk(grid_tcoords(count_u, count_v).astype(np.float32), deep=True)
     tcoords.SetName("TCoords")
     return tcoords

@@ -26,8 +26,11 @@ from pathlib import Path
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import reference
+from vtkmodules.vtkCommonDataModel import vtkPolyData, vtkStaticCellLocator
+from vtkmodules.vtkFiltersCore import vtkPolyDataNormals
+from vtkmodules.vtkFiltersModeling import vtkSelectEnclosedPoints
 
 from ..errors import InputError
 
@@ -184,7 +187,7 @@ def _check_ply_header(path: Path, size: int) -> None:
     _declared(path, "PLY elements", needed, size)
 
 
-def check_cell_indices(polydata: vtk.vtkPolyData, path) -> None:
+def check_cell_indices(polydata: vtkPolyData, path) -> None:
     """Refuse cells that refer to points the mesh does not have (before any filter runs)."""
     n_points = polydata.GetNumberOfPoints()
     for kind, cells in (("polygon", polydata.GetPolys()), ("line", polydata.GetLines()),
@@ -238,8 +241,8 @@ def _regions(triangles: np.ndarray, n_points: int) -> tuple[np.ndarray, int]:
     return region.astype(np.int64), len(used)
 
 
-def _consistent(mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
-    normals = vtk.vtkPolyDataNormals()
+def _consistent(mesh: vtkPolyData) -> vtkPolyData:
+    normals = vtkPolyDataNormals()
     normals.SetInputData(mesh)
     normals.ConsistencyOn()
     normals.AutoOrientNormalsOff()
@@ -249,12 +252,12 @@ def _consistent(mesh: vtk.vtkPolyData) -> vtk.vtkPolyData:
     normals.ComputePointNormalsOn()
     normals.ComputeCellNormalsOff()
     normals.Update()
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.ShallowCopy(normals.GetOutput())
     return output
 
 
-def orient_outward(mesh: vtk.vtkPolyData, name: str) -> tuple[vtk.vtkPolyData, list[str]]:
+def orient_outward(mesh: vtkPolyData, name: str) -> tuple[vtkPolyData, list[str]]:
     """One consistent orientation with outward normals, or a refusal.
 
     Parameters
@@ -337,7 +340,7 @@ def _refuse_nested(points, triangles, region, reversed_regions, name) -> None:
             )
 
 
-def inside_fraction(surface: vtk.vtkPolyData, points: np.ndarray, *, tolerance_mm: float = 0.0) -> float:
+def inside_fraction(surface: vtkPolyData, points: np.ndarray, *, tolerance_mm: float = 0.0) -> float:
     """Fraction of ``points`` (n, 3) inside a closed surface (vtkSelectEnclosedPoints), or
     outside it by at most ``tolerance_mm`` (segmentations of neighbouring structures
     disagree by about a voxel)."""
@@ -346,21 +349,21 @@ def inside_fraction(surface: vtk.vtkPolyData, points: np.ndarray, *, tolerance_m
         return 0.0
     inside = _inside(surface, points)
     if tolerance_mm > 0 and not np.all(inside):
-        locator = vtk.vtkStaticCellLocator()
+        locator = vtkStaticCellLocator()
         locator.SetDataSet(surface)
         locator.BuildLocator()
-        closest, cell, sub, distance2 = [0.0, 0.0, 0.0], vtk.reference(0), vtk.reference(0), vtk.reference(0.0)
+        closest, cell, sub, distance2 = [0.0, 0.0, 0.0], reference(0), reference(0), reference(0.0)
         for index in np.flatnonzero(~inside):
             locator.FindClosestPoint(points[index], closest, cell, sub, distance2)
             inside[index] = distance2.get() <= tolerance_mm**2
     return float(np.mean(inside))
 
 
-def _inside(surface: vtk.vtkPolyData, points: np.ndarray) -> np.ndarray:
+def _inside(surface: vtkPolyData, points: np.ndarray) -> np.ndarray:
     from .geometry import polydata_from_arrays
 
     query = polydata_from_arrays(points)
-    select = vtk.vtkSelectEnclosedPoints()
+    select = vtkSelectEnclosedPoints()
     select.SetInputData(query)
     select.SetSurfaceData(surface)
     select.CheckSurfaceOff()
@@ -369,7 +372,7 @@ def _inside(surface: vtk.vtkPolyData, points: np.ndarray) -> np.ndarray:
     return inside > 0
 
 
-def self_overlap_mm3(mesh: vtk.vtkPolyData, *, voxels: int = 400_000) -> tuple[float, float]:
+def self_overlap_mm3(mesh: vtkPolyData, *, voxels: int = 400_000) -> tuple[float, float]:
     """Volume a closed, outward mesh encloses more than once, and the voxel size used.
 
     The divergence-theorem volume integrates the winding number (an overlap counts

@@ -26,7 +26,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import vtk
+import vtkmodules.vtkInteractionStyle  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingFreeType  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (its object-factory overrides)
+from vtkmodules.vtkCommonCore import vtkVersion
+from vtkmodules.vtkRenderingCore import vtkRenderWindow
 
 from ..errors import InputError
 
@@ -132,7 +136,7 @@ def _cache_key() -> str:
     """What the probe's answer depends on, besides the OpenGL library files."""
     display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     parts = (
-        vtk.vtkVersion.GetVTKVersion(), sys.platform, platform.machine(), sys.executable,
+        vtkVersion.GetVTKVersion(), sys.platform, platform.machine(), sys.executable,
         f"display={display}", os.environ.get("VTK_DEFAULT_OPENGL_WINDOW", ""), platform.python_version(),
         _PROBE_VERSION,
     )
@@ -231,8 +235,8 @@ def opengl_available(*, refresh: bool = False) -> bool:
     return opengl_backend(refresh=refresh) is not None
 
 
-def new_window(backend: str) -> vtk.vtkRenderWindow:
+def new_window(backend: str) -> vtkRenderWindow:
     from vtkmodules import vtkRenderingOpenGL2 as opengl
 
     window_class = getattr(opengl, backend, None)
-    return vtk.vtkRenderWindow() if backend == "default" or window_class is None else window_class()
+    return vtkRenderWindow() if backend == "default" or window_class is None else window_class()

@@ -17,8 +17,23 @@ from collections.abc import Sequence
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
-from vtk.util import numpy_support
+import vtkmodules.vtkInteractionStyle  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingFreeType  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (its object-factory overrides)
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import vtkDoubleArray
+from vtkmodules.vtkCommonDataModel import vtkPolyData
+from vtkmodules.vtkFiltersCore import vtkClipPolyData, vtkImplicitPolyDataDistance, vtkPolyDataNormals
+from vtkmodules.vtkFiltersSources import vtkSphereSource
+from vtkmodules.vtkIOImage import vtkPNGWriter
+from vtkmodules.vtkRenderingCore import (
+    vtkActor,
+    vtkColorTransferFunction,
+    vtkPolyDataMapper,
+    vtkRenderer,
+    vtkRenderWindow,
+    vtkWindowToImageFilter,
+)
 
 from ..cases.case import Case
 from ..errors import InputError, LiverPlanError
@@ -73,7 +88,7 @@ _BACKGROUND_RGB = (1.0, 1.0, 1.0)
 
 def margin_colour_function(
     threshold_mm: float, uncertainty_mm: float = 5.0
-) -> tuple[vtk.vtkColorTransferFunction, tuple[float, float]]:
+) -> tuple[vtkColorTransferFunction, tuple[float, float]]:
     """Step colour map of the distance to the tumour, and the scalar range to map over.
 
     Steps at 0 (inside a tumour below), ``threshold`` and ``threshold + uncertainty``, in the
@@ -97,7 +112,7 @@ def margin_colour_function(
     high = max(2.0 * band_end, 1.0)
     low = -0.25 * high
     step = 1e-6 * high
-    function = vtk.vtkColorTransferFunction()
+    function = vtkColorTransferFunction()
     nodes = [(low, "inside"), (-step, "inside")]
     if threshold_mm > 0:
         nodes += [(0.0, "below"), (threshold_mm - step, "below")]
@@ -110,17 +125,17 @@ def margin_colour_function(
     return function, (low, high)
 
 
-def _with_normals(polydata: vtk.vtkPolyData) -> vtk.vtkPolyData:
+def _with_normals(polydata: vtkPolyData) -> vtkPolyData:
     if polydata.GetPointData().GetNormals() is not None:
         return polydata
-    normals = vtk.vtkPolyDataNormals()
+    normals = vtkPolyDataNormals()
     normals.SetInputData(polydata)
     normals.SplittingOff()
     normals.Update()
     return normals.GetOutput()
 
 
-def _surface_with_distances(plan, case: Case, surface=None, mesh=None) -> vtk.vtkPolyData | None:
+def _surface_with_distances(plan, case: Case, surface=None, mesh=None) -> vtkPolyData | None:
     """A resection's surface mesh with its distance array (meshed again for a loaded plan);
     by default the plan's own."""
     if surface is None and mesh is None:
@@ -136,7 +151,7 @@ def _surface_with_distances(plan, case: Case, surface=None, mesh=None) -> vtk.vt
     return margin_map(mesh, case.tumours, threshold_mm=float(plan.parameters.margin_threshold_mm))
 
 
-def visible_surfaces(plan, case: Case) -> list[vtk.vtkPolyData]:
+def visible_surfaces(plan, case: Case) -> list[vtkPolyData]:
     """What the renders draw of each resection: its surface clipped to the liver.
 
     The mesh (with its extension skirt, coloured by ``DistanceToTumour_mm``) is cut along
@@ -201,7 +216,7 @@ def _inside(solid, points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return inside
 
 
-def clip_to_inside(mesh: vtk.vtkPolyData, closed: vtk.vtkPolyData, *, steps: int = 12) -> vtk.vtkPolyData:
+def clip_to_inside(mesh: vtkPolyData, closed: vtkPolyData, *, steps: int = 12) -> vtkPolyData:
     """The part of a triangle mesh inside a closed surface, cut on the surface itself.
 
     A linear clip puts the cut where the distance interpolated along an edge is 0, which
@@ -265,7 +280,7 @@ def clip_to_inside(mesh: vtk.vtkPolyData, closed: vtk.vtkPolyData, *, steps: int
 
 
 def _resected_side(
-    plan, case: Case, points: np.ndarray, surface: vtk.vtkPolyData | None
+    plan, case: Case, points: np.ndarray, surface: vtkPolyData | None
 ) -> np.ndarray | None:
     """Per liver point: positive on the resected side, negative on the remnant side.
 
@@ -297,11 +312,11 @@ def _resected_side(
         return ndimage.map_coordinates(field, (zyx - low).T, order=1, mode="nearest")
     if surface is None or not case.tumours:
         return None
-    distance = vtk.vtkImplicitPolyDataDistance()
+    distance = vtkImplicitPolyDataDistance()
     distance.SetInput(surface)
 
     def signed(samples: np.ndarray) -> np.ndarray:
-        values = vtk.vtkDoubleArray()
+        values = vtkDoubleArray()
         distance.FunctionValue(numpy_support.numpy_to_vtk(np.ascontiguousarray(samples), deep=True), values)
         return numpy_support.vtk_to_numpy(values).copy()
 
@@ -309,7 +324,7 @@ def _resected_side(
     return signed(points) * (tumour_side if tumour_side != 0 else 1.0)
 
 
-def _split_liver(plan, case: Case, surface) -> tuple[vtk.vtkPolyData, vtk.vtkPolyData | None]:
+def _split_liver(plan, case: Case, surface) -> tuple[vtkPolyData, vtkPolyData | None]:
     """(remnant part, resected part) of the liver surface; (liver, None) when unknown."""
     from ..kernels.geometry import points_of
 
@@ -317,25 +332,25 @@ def _split_liver(plan, case: Case, surface) -> tuple[vtk.vtkPolyData, vtk.vtkPol
     side = _resected_side(plan, case, points_of(liver), surface)
     if side is None:
         return liver, None
-    marked = vtk.vtkPolyData()
+    marked = vtkPolyData()
     marked.ShallowCopy(liver)
     marked.GetPointData().SetScalars(numpy_support.numpy_to_vtk(side.astype(np.float64), deep=True))
-    clip = vtk.vtkClipPolyData()
+    clip = vtkClipPolyData()
     clip.SetInputData(marked)
     clip.SetValue(0.0)
     clip.GenerateClippedOutputOn()
     clip.Update()
-    resected, remnant = vtk.vtkPolyData(), vtk.vtkPolyData()
+    resected, remnant = vtkPolyData(), vtkPolyData()
     resected.ShallowCopy(clip.GetOutput())
     remnant.ShallowCopy(clip.GetClippedOutput())
     return remnant, (resected if resected.GetNumberOfCells() else None)
 
 
-def _actor(polydata, rgb, *, opacity: float = 1.0, specular: float = 0.15) -> vtk.vtkActor:
-    mapper = vtk.vtkPolyDataMapper()
+def _actor(polydata, rgb, *, opacity: float = 1.0, specular: float = 0.15) -> vtkActor:
+    mapper = vtkPolyDataMapper()
     mapper.SetInputData(polydata)
     mapper.ScalarVisibilityOff()
-    actor = vtk.vtkActor()
+    actor = vtkActor()
     actor.SetMapper(mapper)
     prop = actor.GetProperty()
     prop.SetColor(*rgb)
@@ -345,9 +360,9 @@ def _actor(polydata, rgb, *, opacity: float = 1.0, specular: float = 0.15) -> vt
     return actor
 
 
-def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtk.vtkActor:
+def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtkActor:
     function, scalar_range = margin_colour_function(threshold_mm, uncertainty_mm)
-    mapper = vtk.vtkPolyDataMapper()
+    mapper = vtkPolyDataMapper()
     mapper.SetInputData(surface)
     mapper.SetScalarModeToUsePointFieldData()
     mapper.SelectColorArray(DISTANCE_ARRAY)
@@ -358,7 +373,7 @@ def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtk.v
     # Interpolating distances (not colours) keeps the band edges where they belong.
     mapper.InterpolateScalarsBeforeMappingOn()
     mapper.ScalarVisibilityOn()
-    actor = vtk.vtkActor()
+    actor = vtkActor()
     actor.SetMapper(mapper)
     actor.GetProperty().SetAmbient(0.25)
     actor.GetProperty().SetDiffuse(0.8)
@@ -366,7 +381,7 @@ def _surface_actor(surface, threshold_mm: float, uncertainty_mm: float) -> vtk.v
     return actor
 
 
-def _contour_actor(points: np.ndarray) -> vtk.vtkActor:
+def _contour_actor(points: np.ndarray) -> vtkActor:
     from ..kernels.geometry import polydata_from_arrays
 
     closed = np.append(np.arange(len(points)), 0)
@@ -377,7 +392,7 @@ def _contour_actor(points: np.ndarray) -> vtk.vtkActor:
     return actor
 
 
-def _pair_actors(on_surface, on_tumour) -> list[vtk.vtkActor]:
+def _pair_actors(on_surface, on_tumour) -> list[vtkActor]:
     """The closest surface-tumour point pair: a black segment with a ball at each end."""
     from ..kernels.geometry import polydata_from_arrays
 
@@ -387,7 +402,7 @@ def _pair_actors(on_surface, on_tumour) -> list[vtk.vtkActor]:
     segment.GetProperty().SetLighting(False)
     actors = [segment]
     for point in ends:
-        ball = vtk.vtkSphereSource()
+        ball = vtkSphereSource()
         ball.SetCenter(*point)
         ball.SetRadius(1.5)
         ball.SetThetaResolution(16)
@@ -458,7 +473,7 @@ def render_views(
     remnant, resected = _split_liver(plan, case, surface)
     shown = visible_surfaces(plan, case)
 
-    renderer = vtk.vtkRenderer()
+    renderer = vtkRenderer()
     renderer.SetBackground(*_BACKGROUND_RGB)
     renderer.SetUseDepthPeeling(1)
     renderer.SetMaximumNumberOfPeels(12)
@@ -535,14 +550,14 @@ def _facing_surface(surface, case: Case) -> tuple[np.ndarray, np.ndarray]:
     return normal, up / np.linalg.norm(up)
 
 
-def _png_bytes(window: vtk.vtkRenderWindow) -> bytes:
-    grab = vtk.vtkWindowToImageFilter()
+def _png_bytes(window: vtkRenderWindow) -> bytes:
+    grab = vtkWindowToImageFilter()
     grab.SetInput(window)
     grab.SetInputBufferTypeToRGB()
     grab.ReadFrontBufferOff()
     grab.ShouldRerenderOff()  # the caller has just rendered: read those pixels, do not draw again
     grab.Update()
-    writer = vtk.vtkPNGWriter()
+    writer = vtkPNGWriter()
     writer.SetInputData(grab.GetOutput())
     writer.WriteToMemoryOn()
     writer.Write()

@@ -35,9 +35,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import vtk
 from scipy.spatial import cKDTree
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonDataModel import vtkImageData, vtkPolyData
+from vtkmodules.vtkFiltersCore import vtkContourFilter, vtkStripper
 
 from ..errors import InputError
 from ..kernels.distance import closed_surface, exact_signed, longest_edge_of, signed_near
@@ -171,7 +172,7 @@ class Resectogram:
         return _figure_png(self, int(panel_px))
 
 
-def resections(plan) -> Iterator[tuple[str, object, vtk.vtkPolyData | None]]:
+def resections(plan) -> Iterator[tuple[str, object, vtkPolyData | None]]:
     """(name, surface, mesh) of each resection of a plan, in order.
 
     ``mesh`` is the evaluated mesh with its skirt, or None for a plan not evaluated (or
@@ -238,7 +239,7 @@ def surface_resectogram(
     case,
     *,
     name: str = "resection 1",
-    mesh: vtk.vtkPolyData | None = None,
+    mesh: vtkPolyData | None = None,
     contacts=None,
     threshold_mm: float = 10.0,
     uncertainty_mm: float = 5.0,
@@ -408,16 +409,16 @@ def _place_crossings(surface, flat: np.ndarray, axes, cell, contacts) -> tuple[C
 
 def _zero_lines(values: np.ndarray, u: np.ndarray, v: np.ndarray) -> list[np.ndarray]:
     """Polylines (k, 2) in (u, v) where the sampled values cross 0 (marching squares)."""
-    image = vtk.vtkImageData()
+    image = vtkImageData()
     image.SetDimensions(len(u), len(v), 1)
     image.SetSpacing(u[1] - u[0], v[1] - v[0], 1.0)
     # VTK's point index is i + j * n_u: u varies fastest.
     scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(values.T).ravel(), deep=True)
     image.GetPointData().SetScalars(scalars)
-    contour = vtk.vtkContourFilter()
+    contour = vtkContourFilter()
     contour.SetInputData(image)
     contour.SetValue(0, 0.0)
-    stripper = vtk.vtkStripper()
+    stripper = vtkStripper()
     stripper.SetInputConnection(contour.GetOutputPort())
     stripper.JoinContiguousSegmentsOn()
     stripper.Update()

@@ -10,9 +10,14 @@ panel per quantity and its legend; PNG bytes of an image.
 from __future__ import annotations
 
 import numpy as np
-import vtk
+import vtkmodules.vtkInteractionStyle  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingFreeType  # noqa: F401  (its object-factory overrides)
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (its object-factory overrides)
 from scipy import ndimage
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonDataModel import vtkImageData
+from vtkmodules.vtkIOImage import vtkPNGWriter
+from vtkmodules.vtkRenderingCore import vtkTextProperty, vtkTextRenderer
 
 from ..stages.margins import margin_colours
 
@@ -104,12 +109,12 @@ def _stamp(image: np.ndarray, x: float, y: float, reach: float, distance) -> Non
 
 def _text(string: str, size_px: int, rgb=(0.0, 0.0, 0.0)) -> np.ndarray:
     """(h, w, 4) float RGBA (alpha in [0, 1]) of a line of text, top row first."""
-    prop = vtk.vtkTextProperty()
+    prop = vtkTextProperty()
     prop.SetFontSize(int(size_px))
     prop.SetColor(*rgb)
     prop.SetFontFamilyToArial()
-    renderer = vtk.vtkTextRenderer()
-    image = vtk.vtkImageData()
+    renderer = vtkTextRenderer()
+    image = vtkImageData()
     extent = [0, 0]
     if not renderer.RenderString(prop, string, image, extent, 72):
         return np.zeros((1, 1, 4))
@@ -179,11 +184,11 @@ def _figure_png(rg, panel: int) -> bytes:
 def png_bytes(rgb: np.ndarray) -> bytes:
     """PNG of an (h, w, 3) uint8 image whose row 0 is the top."""
     h, w = rgb.shape[:2]
-    image = vtk.vtkImageData()
+    image = vtkImageData()
     image.SetDimensions(w, h, 1)
     scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(rgb[::-1]).reshape(-1, 3), deep=True)
     image.GetPointData().SetScalars(scalars)
-    writer = vtk.vtkPNGWriter()
+    writer = vtkPNGWriter()
     writer.SetInputData(image)
     writer.WriteToMemoryOn()
     writer.Write()

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..cases.case import Case
 from ..errors import InputError
@@ -198,7 +198,7 @@ def _fit_surface(grid, parameters: PlanParameters):
     return surfaces.fit_bspline(grid, n_control=n_control, degree=parameters.degree, weights=weights)
 
 
-def _surface_mesh(surface, parameters: PlanParameters, sphere, pole, contour) -> vtk.vtkPolyData:
+def _surface_mesh(surface, parameters: PlanParameters, sphere, pole, contour) -> vtkPolyData:
     """The surface's mesh with its skirt (:mod:`liverplan.stages.extension`)."""
     from ..stages.extension import extend_grid_mesh
 

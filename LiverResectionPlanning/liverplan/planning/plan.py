@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from .. import __version__
 from ..cases.case import Case
@@ -100,7 +100,7 @@ class ResectionPlan:
     p_internal: np.ndarray | None = None
     p_external: np.ndarray | None = None
     curve_points: np.ndarray | None = None
-    surface_mesh: vtk.vtkPolyData | None = None
+    surface_mesh: vtkPolyData | None = None
     volumes: dict | None = None
     volumetry: Any = None
     margins: tuple = ()

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 
@@ -89,7 +89,7 @@ class Resection:
     p_internal: np.ndarray | None = None
     p_external: np.ndarray | None = None
     curve_points: np.ndarray | None = None
-    surface_mesh: vtk.vtkPolyData | None = None
+    surface_mesh: vtkPolyData | None = None
     planning_warnings: tuple = ()
     proposal: Any = None
 

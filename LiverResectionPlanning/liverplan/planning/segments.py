@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
 from scipy import ndimage
 from scipy.spatial import cKDTree
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..cases.case import FIRST_TUMOUR_VALUE, LIVER_VALUE
 from ..errors import InputError, InvalidPlanError
@@ -246,10 +246,10 @@ def _tumour_masks(territories: Territories, tumours, parenchyma: np.ndarray) -> 
         values = np.unique(label)
         masks = [label == value for value in values[values >= FIRST_TUMOUR_VALUE]]
     else:
-        tumours = [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours)
+        tumours = [tumours] if isinstance(tumours, vtkPolyData) else list(tumours)
         masks = []
         for index, mesh in enumerate(tumours):
-            if not isinstance(mesh, vtk.vtkPolyData):
+            if not isinstance(mesh, vtkPolyData):
                 raise InputError(
                     f"tumours[{index}] must be a closed vtkPolyData surface, got {type(mesh).__name__}"
                 )
@@ -281,7 +281,7 @@ def _near(mask: np.ndarray, spacing_zyx: np.ndarray, margin_mm: float) -> np.nda
     return near
 
 
-def resection_boundary(resected: np.ndarray, remnant: np.ndarray, image: sitk.Image) -> vtk.vtkPolyData:
+def resection_boundary(resected: np.ndarray, remnant: np.ndarray, image: sitk.Image) -> vtkPolyData:
     """The voxel faces between resected and remnant parenchyma, as a triangle mesh.
 
     Parameters
@@ -362,7 +362,7 @@ class AnatomicalPlan:
     margins: tuple
     resected_territories: tuple[str, ...]
     tumour_territories: tuple[tuple[str, ...], ...]
-    boundary: vtk.vtkPolyData = field(repr=False)
+    boundary: vtkPolyData = field(repr=False)
     margin_mm: float = 0.0
     warnings: tuple[str, ...] = ()
 
@@ -487,6 +487,6 @@ def _margins(boundary, tumours, masks, labelmap, liver, threshold_mm):
     if tumours is None:
         # Tumours given by label only: their surfaces as the model generation makes them.
         tumours = [surface_from_label(_mask_image(mask, labelmap), 1) for mask in masks]
-    elif isinstance(tumours, vtk.vtkPolyData):
+    elif isinstance(tumours, vtkPolyData):
         tumours = [tumours]
     return safety_margins(boundary, list(tumours), liver=liver, threshold_mm=threshold_mm)

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse
-import vtk
 from scipy.interpolate import CubicSpline
 from scipy.sparse.csgraph import connected_components, depth_first_order
 from scipy.spatial import cKDTree
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.efa import MIN_POINTS
@@ -99,7 +99,7 @@ def _polyline_length(points: np.ndarray, closed: bool = True) -> float:
 
 
 def _mesh_arrays(liver) -> tuple[np.ndarray, np.ndarray]:
-    if not isinstance(liver, vtk.vtkPolyData):
+    if not isinstance(liver, vtkPolyData):
         raise InputError(f"the liver must be a vtkPolyData surface, got {type(liver).__name__}")
     points, triangles = points_of(liver), triangles_of(liver)
     if len(triangles) == 0:
@@ -153,12 +153,12 @@ def initial_reference_points(liver, tumours, *, view_up=(0, 0, 1), view_directio
     (p_internal, p_external) : two (3,) float ndarrays in mm.
     """
     _mesh_arrays(liver)
-    if isinstance(tumours, vtk.vtkPolyData):
+    if isinstance(tumours, vtkPolyData):
         tumours = [tumours]
     tumours = list(tumours)
     if not tumours:
         raise InputError("no tumour given: the reference points are placed from at least one tumour")
-    if not all(isinstance(tumour, vtk.vtkPolyData) and tumour.GetNumberOfPoints() for tumour in tumours):
+    if not all(isinstance(tumour, vtkPolyData) and tumour.GetNumberOfPoints() for tumour in tumours):
         raise InputError("every tumour must be a vtkPolyData surface with points: check the tumour inputs")
     up = _reference_point(view_up, "camera up vector")
     direction = _reference_point(view_direction, "camera direction of projection")

@@ -16,8 +16,8 @@ scan-converted.
 from __future__ import annotations
 
 import numpy as np
-import vtk
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.geometry import points_of, polydata_from_arrays, triangles_of
@@ -96,7 +96,7 @@ def _skirt_on_sphere(edge_points, outward, steps, sphere, contour) -> np.ndarray
 
 
 def extend_grid_mesh(
-    mesh: vtk.vtkPolyData,
+    mesh: vtkPolyData,
     resolution: tuple[int, int],
     distance_mm: float,
     *,
@@ -104,7 +104,7 @@ def extend_grid_mesh(
     sphere=None,
     pole=None,
     contour=None,
-) -> vtk.vtkPolyData:
+) -> vtkPolyData:
     """A surface mesh with a skirt of ``rings`` rows of triangles round its boundary.
 
     Parameters

@@ -17,7 +17,7 @@ from collections import OrderedDict
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.barrier import occupied_blocks
@@ -45,7 +45,7 @@ def case_labelmap(case, spacing_mm=None) -> sitk.Image:
     key = (
         id(case),
         spacing,
-        tuple(mesh.GetMTime() if isinstance(mesh, vtk.vtkPolyData) else id(mesh) for mesh in meshes),
+        tuple(mesh.GetMTime() if isinstance(mesh, vtkPolyData) else id(mesh) for mesh in meshes),
         id(case.liver_label),
         id(case.tumour_label),
     )
@@ -77,11 +77,11 @@ def _case_voxels(liver_label, crop, reference, tumours, liver_value, box):
     the box for them."""
     entry = _shared_labels.get(id(liver_label))
     cacheable = entry is not None and entry[0] is liver_label and (
-        tumours is None or isinstance(tumours, (list, tuple, vtk.vtkPolyData))
+        tumours is None or isinstance(tumours, (list, tuple, vtkPolyData))
     )
     if cacheable:
-        meshes = [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours or ())
-        key = ("case voxels", liver_value, tuple((id(m), m.GetMTime() if isinstance(m, vtk.vtkPolyData) else None) for m in meshes))
+        meshes = [tumours] if isinstance(tumours, vtkPolyData) else list(tumours or ())
+        key = ("case voxels", liver_value, tuple((id(m), m.GetMTime() if isinstance(m, vtkPolyData) else None) for m in meshes))
         found = entry[1].get(key)
         if found is not None and all(a is b for a, b in zip(found[0], meshes)):
             return found[1]
@@ -164,12 +164,12 @@ def _tumour_voxels(
         extra = liver & (values > 0) & (ids == 0)
         ids[extra] = first_mesh_id + values[extra] - 1
         return ids
-    meshes = [] if tumours is None else [tumours] if isinstance(tumours, vtk.vtkPolyData) else list(tumours)
+    meshes = [] if tumours is None else [tumours] if isinstance(tumours, vtkPolyData) else list(tumours)
     dtype = np.uint8 if first_mesh_id + len(meshes) <= 255 else np.uint32
     ids = crop.ravel().astype(dtype, copy=True)
     ids[ids <= liver_value] = 0
     for number, mesh in enumerate(meshes):
-        if not isinstance(mesh, vtk.vtkPolyData):
+        if not isinstance(mesh, vtkPolyData):
             raise InputError(
                 f"tumours[{number}] must be a closed vtkPolyData surface, got {type(mesh).__name__}"
             )
@@ -184,7 +184,7 @@ _VOXELISED_CACHE_SIZE = 8
 _voxelised: OrderedDict = OrderedDict()
 
 
-def _inside_mesh(mesh: vtk.vtkPolyData, reference: sitk.Image) -> np.ndarray:
+def _inside_mesh(mesh: vtkPolyData, reference: sitk.Image) -> np.ndarray:
     """Flat boolean array: the voxel centres of ``reference`` inside the closed mesh.
 
     Reused while the mesh (object and modification time) and the grid (size, origin,

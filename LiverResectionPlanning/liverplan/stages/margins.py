@@ -19,8 +19,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import vtk
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonDataModel import vtkPolyData
+from vtkmodules.vtkFiltersCore import vtkPolyDataConnectivityFilter
+from vtkmodules.vtkRenderingCore import vtkColorTransferFunction
 
 from ..errors import InputError
 from ..kernels.distance import (
@@ -181,7 +183,7 @@ def _surface_crosses(points, triangles, lower, longest, solid: ClosedSurface) ->
     return bool(segments_cross_triangles(start, end, *(points[tri[:, k]] for k in range(3))).any())
 
 
-def in_liver_part(surface, liver) -> vtk.vtkPolyData:
+def in_liver_part(surface, liver) -> vtkPolyData:
     """The part of the resection surface inside the liver (what margins and contacts measure).
 
     Pass it with ``liver=None`` to :func:`safety_margins` and :func:`vessel_contacts` to
@@ -190,7 +192,7 @@ def in_liver_part(surface, liver) -> vtk.vtkPolyData:
     return _in_liver_surface(surface, liver)[0]
 
 
-def _in_liver_surface(surface, liver) -> tuple[vtk.vtkPolyData, np.ndarray, np.ndarray]:
+def _in_liver_surface(surface, liver) -> tuple[vtkPolyData, np.ndarray, np.ndarray]:
     surface, points, triangles = triangle_mesh(surface, "the resection surface")
     if liver is None:
         return surface, points, triangles
@@ -298,7 +300,7 @@ def margin_map(
     uncertainty_mm: float = 5.0,
     exact_within_mm: float | None = None,
     exact_below_mm: float | None = None,
-) -> vtk.vtkPolyData:
+) -> vtkPolyData:
     """The resection surface with per-point distances to the tumours, for risk display.
 
     Parameters
@@ -358,7 +360,7 @@ def margin_map(
     risk[distance < threshold_mm + uncertainty_mm] = 1
     risk[distance < threshold_mm] = 2
     risk[distance < 0] = 3
-    output = vtk.vtkPolyData()
+    output = vtkPolyData()
     output.ShallowCopy(surface)
     values = numpy_support.numpy_to_vtk(distance, deep=True)
     values.SetName(DISTANCE_ARRAY)
@@ -403,10 +405,10 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
     return distance
 
 
-def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtk.vtkColorTransferFunction:
+def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtkColorTransferFunction:
     """Colours for ``DistanceToTumour_mm``: dark red inside a tumour, red below the
     margin, yellow in the uncertainty band, green beyond (steps, not a gradient)."""
-    colours = vtk.vtkColorTransferFunction()
+    colours = vtkColorTransferFunction()
     steps = [
         (-1e6, (0.45, 0.0, 0.0)),
         (0.0, (0.9, 0.1, 0.1)),
@@ -461,10 +463,10 @@ def vessel_contacts(surface, vessels, *, liver=None, min_area_mm2: float = 0.5) 
     return contacts
 
 
-def _sections(name: str, section: vtk.vtkPolyData, min_area_mm2: float) -> list[VesselContact]:
+def _sections(name: str, section: vtkPolyData, min_area_mm2: float) -> list[VesselContact]:
     if section.GetNumberOfPolys() == 0:
         return []
-    connectivity = vtk.vtkPolyDataConnectivityFilter()
+    connectivity = vtkPolyDataConnectivityFilter()
     connectivity.SetInputData(section)
     connectivity.SetExtractionModeToAllRegions()
     connectivity.ColorRegionsOn()

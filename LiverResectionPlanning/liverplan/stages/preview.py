@@ -62,8 +62,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
-from vtk.util import numpy_support
+from vtkmodules.util import numpy_support
+from vtkmodules.vtkCommonCore import VTK_UNSIGNED_CHAR, vtkDoubleArray, vtkUnsignedCharArray
+from vtkmodules.vtkCommonDataModel import vtkImageData, vtkPolyData
+from vtkmodules.vtkImagingStencil import vtkImageStencil, vtkPolyDataToImageStencil
 
 from ..cases.case import Case
 from ..errors import InputError
@@ -112,7 +114,7 @@ class PreviewResult:
         tumour surface).
     """
 
-    mesh: vtk.vtkPolyData
+    mesh: vtkPolyData
     distance_mm: np.ndarray
     risk: np.ndarray
     surface: object
@@ -248,8 +250,8 @@ class DragPreview:
         self._field_lower = np.full(self.mesh.GetNumberOfPoints(), -np.inf)
         self._moved_mm = np.zeros(self.mesh.GetNumberOfPoints())
         count = self.mesh.GetNumberOfPoints()
-        distance_array, self._distance = _new_array(count, DISTANCE_ARRAY, vtk.vtkDoubleArray)
-        risk_array, self._risk = _new_array(count, RISK_ARRAY, vtk.vtkUnsignedCharArray)
+        distance_array, self._distance = _new_array(count, DISTANCE_ARRAY, vtkDoubleArray)
+        risk_array, self._risk = _new_array(count, RISK_ARRAY, vtkUnsignedCharArray)
         self.mesh.GetPointData().AddArray(risk_array)
         self.mesh.GetPointData().AddArray(distance_array)
         self.mesh.GetPointData().SetActiveScalars(DISTANCE_ARRAY)
@@ -374,20 +376,20 @@ def distance_field(solid: ClosedSurface, *, reach_mm: float, tolerance_mm: float
     return field
 
 
-def _voxelise(polydata: vtk.vtkPolyData, origin: np.ndarray, spacing: float, shape: np.ndarray) -> np.ndarray:
+def _voxelise(polydata: vtkPolyData, origin: np.ndarray, spacing: float, shape: np.ndarray) -> np.ndarray:
     """(z, y, x) uint8 mask of the grid nodes inside a closed mesh (VTK's stencil scan)."""
-    image = vtk.vtkImageData()
+    image = vtkImageData()
     image.SetOrigin(*origin)
     image.SetSpacing(spacing, spacing, spacing)
     image.SetDimensions(*(int(n) for n in shape))
-    image.AllocateScalars(vtk.VTK_UNSIGNED_CHAR, 1)
+    image.AllocateScalars(VTK_UNSIGNED_CHAR, 1)
     image.GetPointData().GetScalars().Fill(1)
-    stencil = vtk.vtkPolyDataToImageStencil()
+    stencil = vtkPolyDataToImageStencil()
     stencil.SetInputData(polydata)
     stencil.SetOutputOrigin(*origin)
     stencil.SetOutputSpacing(spacing, spacing, spacing)
     stencil.SetOutputWholeExtent(image.GetExtent())
-    cut = vtk.vtkImageStencil()
+    cut = vtkImageStencil()
     cut.SetInputData(image)
     cut.SetStencilConnection(stencil.GetOutputPort())
     cut.ReverseStencilOff()

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonCore import mutable
+from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
 
 from ..cases.case import LIVER_VALUE, Case
 from ..errors import InputError
@@ -80,7 +81,7 @@ class LiverField:
     def __init__(self, case: Case, label: sitk.Image) -> None:
         # The static cell locator returns the first crossing along a line (the fastest of
         # VTK's locators for this).
-        self.tree = vtk.vtkStaticCellLocator()
+        self.tree = vtkStaticCellLocator()
         self.tree.SetDataSet(case.liver)
         self.tree.BuildLocator()
         bounds = np.array(case.liver.GetBounds()).reshape(3, 2)
@@ -100,7 +101,7 @@ class LiverField:
     def exits(self, centre: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Distance from ``centre`` along each unit direction to the first liver-surface crossing."""
         result = np.full(len(directions), np.nan)
-        fraction, hit, parametric, sub_id = vtk.mutable(0.0), [0.0] * 3, [0.0] * 3, vtk.mutable(0)
+        fraction, hit, parametric, sub_id = mutable(0.0), [0.0] * 3, [0.0] * 3, mutable(0)
         for row, direction in enumerate(directions):
             if self.tree.IntersectWithLine(centre, centre + self.reach * direction, 0.0, fraction, hit, parametric, sub_id):
                 result[row] = float(fraction) * self.reach

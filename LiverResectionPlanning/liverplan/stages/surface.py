@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.bspline import (
@@ -175,7 +175,7 @@ class _TensorProductSurface:
         with np.errstate(invalid="ignore", divide="ignore"):
             return (cross / norm[..., None]).reshape(shape + (3,))
 
-    def mesh(self, resolution=(200, 200), *, into: vtk.vtkPolyData | None = None) -> vtk.vtkPolyData:
+    def mesh(self, resolution=(200, 200), *, into: vtkPolyData | None = None) -> vtkPolyData:
         """Triangulated sampling of the surface for display, volumetry and margins.
 
         Parameters
