@@ -111,7 +111,7 @@ class _Reader:
         _, array = self.image(entry)
         present = [int(v) for v in _values_present(array) if v != 0]
         if entry.role == "segment":
-            return {f"S{entry.segment}": [(entry.segment, array != 0)]}
+            return {f"S{entry.segment}": [(entry.segment, _mask(array, present, None))]}
         if entry.role == "labels" or entry.labels is not None:
             mapping = entry.labels or {}
             if entry.role != "labels":
@@ -125,9 +125,9 @@ class _Reader:
                     f"role (known: {json_mapping(mapping)}); give them one with --labels or in case.json "
                     "(e.g. \"labels\": {\"liver\": [1], \"tumour\": [2]})"
                 )
-            return {s: [(v, array == v) for v in values if v in present] for s, values in mapping.items()}
+            return {s: [(v, _mask(array, present, v)) for v in values if v in present] for s, values in mapping.items()}
         if entry.role == "tumour":
-            return {"tumour": [(v, array == v) for v in present]}
+            return {"tumour": [(v, _mask(array, present, v)) for v in present]}
         if entry.role == "liver" and not present:
             raise InputError(f"{path}: the liver mask is empty (every voxel is 0)")
         if entry.role == "liver" and len(present) > 1:
@@ -136,7 +136,19 @@ class _Reader:
                 "label image of several structures, say which value is which with --labels liver=1,tumour=2 "
                 "or in case.json"
             )
-        return {entry.role: [(present[0], array != 0)] if present else []}
+        return {entry.role: [(present[0], _mask(array, present, None))] if present else []}
+
+
+def _mask(array: np.ndarray, present: list[int], value: int | None) -> np.ndarray:
+    """``array == value`` (``array != 0`` for None) as a boolean array.
+
+    A mask file of 0 and 1 in one byte a voxel is its own boolean mask: a read-only view of
+    the image's voxels rather than a new array (a CT grid's 80 million voxels cost a
+    noticeable part of a second to allocate and fill, for each structure).
+    """
+    if array.dtype.itemsize == 1 and array.dtype.kind in "uib" and present == [1] and value in (None, 1):
+        return array.view(np.bool_)
+    return array != 0 if value is None else array == value
 
 
 def _values_present(array: np.ndarray) -> np.ndarray:
@@ -260,18 +272,19 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
     if reference is not None:
         array = np.zeros(sitk.GetArrayViewFromImage(reference).shape, np.uint8)
         couinaud = [(s, m) for s in structures if s.startswith("S") for _, _, m in structures[s]]
+        # copyto(where=) writes in one pass; array[mask] = value first lists the mask's voxels.
         for _, _, mask in structures.get("liver", []):
-            array[mask] = LIVER_VALUE
+            np.copyto(array, LIVER_VALUE, where=mask)
         if couinaud:
             segment_array = np.zeros_like(array)
             for structure, mask in couinaud:
-                segment_array[mask] = int(structure[1:])
+                np.copyto(segment_array, int(structure[1:]), where=mask)
             if not structures.get("liver"):
-                array[segment_array > 0] = LIVER_VALUE
+                np.copyto(array, LIVER_VALUE, where=segment_array > 0)
             segments = sitk.GetImageFromArray(segment_array)
             segments.CopyInformation(reference)
         if structures.get("liver") or couinaud:
-            _check_inside(tumours, array > 0)
+            _check_inside(tumours, array)  # liver voxels are the non-zero ones (unsigned)
         for index, (_, _, mask) in enumerate(tumours):
             if isinstance(mask, tuple):  # a labelled part: (box, mask in the box)
                 array[mask[0]][mask[1]] = FIRST_TUMOUR_VALUE + index
@@ -325,7 +338,10 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
 
 
 def _check_inside(tumours, liver: np.ndarray) -> None:
-    """Refuse a tumour mask that neither overlaps nor touches the liver mask (another organ's, or misplaced)."""
+    """Refuse a tumour mask that neither overlaps nor touches the liver mask (another organ's, or misplaced).
+
+    ``liver``: (z, y, x) array, non-zero in the liver (a mask, or the label array itself).
+    """
     for number, (volume, centroid, mask) in enumerate(tumours, start=1):
         if not isinstance(mask, tuple):
             continue
