@@ -419,6 +419,8 @@ def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
     the whole array (8 bytes a voxel) for a uint8 label image."""
     values = np.unique(values)
     if len(values) and np.issubdtype(values.dtype, np.integer) and values[-1] - values[0] == len(values) - 1:
+        if array.dtype.kind == "u" and values[0] == 1 and array.size and values[-1] >= array.max():
+            return array != 0  # every non-zero value: one pass, one new array
         return (array >= values[0]) & (array <= values[-1])  # a run of values
     if len(values) <= 8:
         found = np.zeros(array.shape, bool)
@@ -426,6 +428,17 @@ def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
             found |= array == value
         return found
     return np.isin(array, values)
+
+
+def _boundary_faces(mask: np.ndarray) -> int:
+    """Voxel faces between a set and an unset voxel: ``sum(count_nonzero(diff(mask, axis)))``,
+    a slab of slices at a time (no temporary array of the mask's size)."""
+    total, step = 0, max(1, (1 << 22) // max(1, mask[0].size))
+    for first in range(0, len(mask), step):
+        slab, core = mask[first:first + step + 1], mask[first:first + step]  # one slice more for z
+        total += int(np.count_nonzero(slab[1:] != slab[:-1]))
+        total += int(np.count_nonzero(core[:, 1:] != core[:, :-1])) + int(np.count_nonzero(core[:, :, 1:] != core[:, :, :-1]))
+    return total
 
 
 def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtkPolyData:
@@ -450,16 +463,18 @@ def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtkPolyData:
         if box is None:
             return surface_from_label(image, values)  # refuses the empty label
         part = _cropped(image, box)
-        mask = _is_in(array[box], values)
-        # Discrete flying edges puts about two triangles on each voxel face of the boundary.
-        faces = sum(int(np.count_nonzero(np.diff(mask, axis=axis))) for axis in range(3))
         spacing = np.asarray(image.GetSpacing())
         factors = np.maximum(1, np.round(COARSE_VOXEL_MM / spacing)).astype(np.int64)
+        # Blocks on the image's own grid (from voxel 0), whatever the box: the aligned box
+        # holds the box at its end, so one mask serves both (a view of the box's part).
+        start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
+        aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
+        aligned_mask = _is_in(array[aligned], values)
+        mask = aligned_mask[tuple(slice(b.start - a, None) for a, b in zip(start, box))]
+        # Discrete flying edges puts about two triangles on each voxel face of the boundary.
+        faces = _boundary_faces(mask)
         if 2 * faces > MAX_LABEL_TRIANGLES and np.prod(factors) > 1:
-            # Blocks on the image's own grid (from voxel 0), whatever the box.
-            start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
-            aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
-            blocks = _coarse_label(_is_in(array[aligned], values), _cropped(image, aligned), factors)
+            blocks = _coarse_label(aligned_mask, _cropped(image, aligned), factors)
             voxels_mm3 = np.count_nonzero(mask) * float(np.prod(spacing))
             if sitk.GetArrayViewFromImage(blocks).any():
                 coarse = surface_from_label(blocks, 1)

@@ -306,9 +306,12 @@ def _resected_side(
         low = np.clip(np.floor(zyx.min(axis=0)).astype(np.int64) - reach, 0, shape)
         high = np.clip(np.ceil(zyx.max(axis=0)).astype(np.int64) + reach + 1, low, shape)
         box = tuple(slice(a, b) for a, b in zip(low, high))
-        inside = sitk.GetArrayViewFromImage(resected)[box] > 0
-        outside = sitk.GetArrayViewFromImage(remnant)[box] > 0
-        field = ndimage.gaussian_filter(inside.astype(np.float32) - outside.astype(np.float32), 1.0, truncate=4.0)
+        # inside - outside in one byte a voxel (-1, 0, 1): the filter reads each line into
+        # doubles whatever the input type, so a float32 output is the same as from float32
+        # inputs, without two float copies of the box.
+        indicator = (sitk.GetArrayViewFromImage(resected)[box] > 0).view(np.int8)
+        np.subtract(indicator, (sitk.GetArrayViewFromImage(remnant)[box] > 0).view(np.int8), out=indicator)
+        field = ndimage.gaussian_filter(indicator, 1.0, truncate=4.0, output=np.float32)
         return ndimage.map_coordinates(field, (zyx - low).T, order=1, mode="nearest")
     if surface is None or not case.tumours:
         return None
