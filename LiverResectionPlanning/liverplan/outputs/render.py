@@ -306,12 +306,7 @@ def _resected_side(
         low = np.clip(np.floor(zyx.min(axis=0)).astype(np.int64) - reach, 0, shape)
         high = np.clip(np.ceil(zyx.max(axis=0)).astype(np.int64) + reach + 1, low, shape)
         box = tuple(slice(a, b) for a, b in zip(low, high))
-        # inside - outside in one byte a voxel (-1, 0, 1): the filter reads each line into
-        # doubles whatever the input type, so a float32 output is the same as from float32
-        # inputs, without two float copies of the box.
-        indicator = (sitk.GetArrayViewFromImage(resected)[box] > 0).view(np.int8)
-        np.subtract(indicator, (sitk.GetArrayViewFromImage(remnant)[box] > 0).view(np.int8), out=indicator)
-        field = ndimage.gaussian_filter(indicator, 1.0, truncate=4.0, output=np.float32)
+        field = _blur_near(sitk.GetArrayViewFromImage(resected)[box], sitk.GetArrayViewFromImage(remnant)[box], zyx - low)
         return ndimage.map_coordinates(field, (zyx - low).T, order=1, mode="nearest")
     if surface is None or not case.tumours:
         return None
@@ -325,6 +320,39 @@ def _resected_side(
 
     tumour_side = np.sign(np.sum(signed(np.array([centre_of_mass(t) for t in case.tumours]))))
     return signed(points) * (tumour_side if tumour_side != 0 else 1.0)
+
+
+def _blur_near(resected: np.ndarray, remnant: np.ndarray, zyx: np.ndarray, *, slab: int = 32) -> np.ndarray:
+    """``gaussian_filter((resected > 0) - (remnant > 0), 1, truncate=4)`` (float32) where
+    linear interpolation at the points ``zyx`` (voxel coordinates) reads it; zero elsewhere.
+
+    A slab of ``slab`` slices at a time, cut to the (y, x) box of the voxels its points read,
+    grown by the filter's reach (4) on every side: each value is the same 9-tap sums of the
+    same inputs as the whole box's, in the same order, so the field read is the same to the
+    bit; the liver's surface points need a shell, not the liver's whole box. The -1/0/1
+    indicator is one byte a voxel (the filter reads each line into doubles whatever the type).
+    """
+    from scipy import ndimage
+
+    field = np.zeros(resected.shape, np.float32)  # pages never written stay unallocated
+    base = np.floor(zyx).astype(np.int64)
+    base = base[np.argsort(base[:, 0], kind="stable")]
+    n = np.array(resected.shape)
+    for z0 in range(0, n[0], slab):
+        z1 = min(z0 + slab, n[0])
+        # Points reading a slice of [z0, z1): their floor is in [z0 - 1, z1 - 1].
+        first, last = np.searchsorted(base[:, 0], [z0 - 1, z1], side="left")
+        if first == last:
+            continue
+        lo = np.concatenate([[z0], np.maximum(base[first:last, 1:].min(axis=0), 0)])
+        hi = np.concatenate([[z1], np.minimum(base[first:last, 1:].max(axis=0) + 2, n[1:])])
+        start, stop = np.maximum(lo - 4, 0), np.minimum(hi + 4, n)
+        part = tuple(slice(a, b) for a, b in zip(start, stop))
+        indicator = (resected[part] > 0).view(np.int8)
+        np.subtract(indicator, (remnant[part] > 0).view(np.int8), out=indicator)
+        blurred = ndimage.gaussian_filter(indicator, 1.0, truncate=4.0, output=np.float32)
+        field[tuple(slice(a, b) for a, b in zip(lo, hi))] = blurred[tuple(slice(a - s, b - s) for a, b, s in zip(lo, hi, start))]
+    return field
 
 
 def _split_liver(plan, case: Case, surface) -> tuple[vtkPolyData, vtkPolyData | None]:
