@@ -168,3 +168,13 @@ def test_a_plan_the_volumetry_finds_invalid_is_never_written(tmp_path):
         _finish(flagged, case, args, report=False, render=False)
     assert not (tmp_path / "out").exists()
     assert _finish(plan, case, args, report=False, render=False)["volumes"]["resected_ml"] > 0
+
+
+def test_outputs_get_the_umask_permissions(done):
+    # Label images are written from a second thread; the umask (read by setting it) is
+    # read one thread at a time, so no file gets another's permissions.
+    umask = os.umask(0)
+    os.umask(umask)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in done.iterdir() if not p.name.startswith(".")}
+    assert {"plan.json", "report.html", "resected.nrrd", "remnant.nrrd"} <= set(modes)
+    assert set(modes.values()) == {0o666 & ~umask}, modes

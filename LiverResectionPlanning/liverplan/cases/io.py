@@ -13,6 +13,7 @@ import hashlib
 import os
 import re
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -176,6 +177,9 @@ def _looks_like_legacy_polydata(path: Path) -> bool:
     return b"POLYDATA" in head.upper()
 
 
+_UMASK_LOCK = threading.Lock()
+
+
 @contextlib.contextmanager
 def atomic_path(path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -191,8 +195,11 @@ def atomic_path(path) -> Iterator[Path]:
     try:
         yield temporary_path
         # mkstemp creates owner-only files; outputs get the usual permissions instead.
-        umask = os.umask(0)
-        os.umask(umask)
+        # The umask can only be read by setting it: one thread at a time (outputs are
+        # written from two).
+        with _UMASK_LOCK:
+            umask = os.umask(0)
+            os.umask(umask)
         os.chmod(temporary_path, 0o666 & ~umask)
         os.replace(temporary_path, path)
     finally:

@@ -136,25 +136,33 @@ def write_plan_outputs(plan, case, folder, *, report: bool = True, render: bool 
     -------
     dict of file name -> path of what was written.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     folder = Path(folder)
-    with staged_outputs(folder) as staging:
+    images = []
+    if plan.volumetry is not None:
+        images += [(plan.volumetry.resected_mask, "resected.nrrd"), (plan.volumetry.remnant_mask, "remnant.nrrd")]
+    if getattr(plan.volumetry, "resection_label", None) is not None:
+        images.append((plan.volumetry.resection_label, "resections.nrrd"))
+    with staged_outputs(folder) as staging, ThreadPoolExecutor(max_workers=1) as writer:
+        # SimpleITK compresses and writes without holding the GIL: the label images are
+        # written beside the rest (VTK's writers and renders hold it), each file its own.
+        # (Leaving the block waits for them before the staging folder is moved or removed.)
+        pending = [writer.submit(write_image, image, staging / name) for image, name in images]
         plan.to_json(staging / "plan.json")
         if plan.surface_mesh is not None:
             write_mesh(plan.surface_mesh, staging / "resection_surface.vtp")
         write_mesh(contour_polydata(plan.contour_points), staging / "contour.vtp")
-        if plan.volumetry is not None:
-            write_image(plan.volumetry.resected_mask, staging / "resected.nrrd")
-            write_image(plan.volumetry.remnant_mask, staging / "remnant.nrrd")
         # Plans with several resections: each further resection's surface, one label per resection.
         for number, resection in enumerate(plan.further_resections, start=2):
             if resection.surface_mesh is not None:
                 write_mesh(resection.surface_mesh, staging / f"resection_surface_{number}.vtp")
-        if getattr(plan.volumetry, "resection_label", None) is not None:
-            write_image(plan.volumetry.resection_label, staging / "resections.nrrd")
         if report:
             from .report import write_report
 
             write_report(plan, case, staging / "report.html", render=render)
+        for future in pending:
+            future.result()  # the first write's error, if any
         names = [p.name for p in staging.iterdir() if not p.name.startswith(".")]
     order = [name for name in PLAN_OUTPUTS if name in names] + sorted(set(names) - set(PLAN_OUTPUTS))
     return {name: folder / name for name in order}
