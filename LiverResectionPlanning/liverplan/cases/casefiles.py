@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import SimpleITK as sitk
-import vtk
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 
 from ..errors import InputError
 from ..kernels.geometry import (
@@ -111,7 +111,7 @@ class _Reader:
         _, array = self.image(entry)
         present = [int(v) for v in _values_present(array) if v != 0]
         if entry.role == "segment":
-            return {f"S{entry.segment}": [(entry.segment, array != 0)]}
+            return {f"S{entry.segment}": [(entry.segment, _mask(array, present, None))]}
         if entry.role == "labels" or entry.labels is not None:
             mapping = entry.labels or {}
             if entry.role != "labels":
@@ -125,9 +125,9 @@ class _Reader:
                     f"role (known: {json_mapping(mapping)}); give them one with --labels or in case.json "
                     "(e.g. \"labels\": {\"liver\": [1], \"tumour\": [2]})"
                 )
-            return {s: [(v, array == v) for v in values if v in present] for s, values in mapping.items()}
+            return {s: [(v, _mask(array, present, v)) for v in values if v in present] for s, values in mapping.items()}
         if entry.role == "tumour":
-            return {"tumour": [(v, array == v) for v in present]}
+            return {"tumour": [(v, _mask(array, present, v)) for v in present]}
         if entry.role == "liver" and not present:
             raise InputError(f"{path}: the liver mask is empty (every voxel is 0)")
         if entry.role == "liver" and len(present) > 1:
@@ -136,7 +136,19 @@ class _Reader:
                 "label image of several structures, say which value is which with --labels liver=1,tumour=2 "
                 "or in case.json"
             )
-        return {entry.role: [(present[0], array != 0)] if present else []}
+        return {entry.role: [(present[0], _mask(array, present, None))] if present else []}
+
+
+def _mask(array: np.ndarray, present: list[int], value: int | None) -> np.ndarray:
+    """``array == value`` (``array != 0`` for None) as a boolean array.
+
+    A mask file of 0 and 1 in one byte a voxel is its own boolean mask: a read-only view of
+    the image's voxels rather than a new array (a CT grid's 80 million voxels cost a
+    noticeable part of a second to allocate and fill, for each structure).
+    """
+    if array.dtype.itemsize == 1 and array.dtype.kind in "uib" and present == [1] and value in (None, 1):
+        return array.view(np.bool_)
+    return array != 0 if value is None else array == value
 
 
 def _values_present(array: np.ndarray) -> np.ndarray:
@@ -260,18 +272,19 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
     if reference is not None:
         array = np.zeros(sitk.GetArrayViewFromImage(reference).shape, np.uint8)
         couinaud = [(s, m) for s in structures if s.startswith("S") for _, _, m in structures[s]]
+        # copyto(where=) writes in one pass; array[mask] = value first lists the mask's voxels.
         for _, _, mask in structures.get("liver", []):
-            array[mask] = LIVER_VALUE
+            np.copyto(array, LIVER_VALUE, where=mask)
         if couinaud:
             segment_array = np.zeros_like(array)
             for structure, mask in couinaud:
-                segment_array[mask] = int(structure[1:])
+                np.copyto(segment_array, int(structure[1:]), where=mask)
             if not structures.get("liver"):
-                array[segment_array > 0] = LIVER_VALUE
+                np.copyto(array, LIVER_VALUE, where=segment_array > 0)
             segments = sitk.GetImageFromArray(segment_array)
             segments.CopyInformation(reference)
         if structures.get("liver") or couinaud:
-            _check_inside(tumours, array > 0)
+            _check_inside(tumours, array)  # liver voxels are the non-zero ones (unsigned)
         for index, (_, _, mask) in enumerate(tumours):
             if isinstance(mask, tuple):  # a labelled part: (box, mask in the box)
                 array[mask[0]][mask[1]] = FIRST_TUMOUR_VALUE + index
@@ -325,7 +338,10 @@ def case_from_manifest(manifest, *, name: str | None = None, min_region_ml: floa
 
 
 def _check_inside(tumours, liver: np.ndarray) -> None:
-    """Refuse a tumour mask that neither overlaps nor touches the liver mask (another organ's, or misplaced)."""
+    """Refuse a tumour mask that neither overlaps nor touches the liver mask (another organ's, or misplaced).
+
+    ``liver``: (z, y, x) array, non-zero in the liver (a mask, or the label array itself).
+    """
     for number, (volume, centroid, mask) in enumerate(tumours, start=1):
         if not isinstance(mask, tuple):
             continue
@@ -338,7 +354,7 @@ def _check_inside(tumours, liver: np.ndarray) -> None:
             )
 
 
-def _check_agreement(mesh: vtk.vtkPolyData, label: sitk.Image, mesh_path, label_path) -> None:
+def _check_agreement(mesh: vtkPolyData, label: sitk.Image, mesh_path, label_path) -> None:
     """Refuse a liver mesh and a liver label of the same case that do not describe one liver."""
     from ..kernels.geometry import centre_of_mass, enclosed_volume_mm3
 
@@ -403,6 +419,8 @@ def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
     the whole array (8 bytes a voxel) for a uint8 label image."""
     values = np.unique(values)
     if len(values) and np.issubdtype(values.dtype, np.integer) and values[-1] - values[0] == len(values) - 1:
+        if array.dtype.kind == "u" and values[0] == 1 and array.size and values[-1] >= array.max():
+            return array != 0  # every non-zero value: one pass, one new array
         return (array >= values[0]) & (array <= values[-1])  # a run of values
     if len(values) <= 8:
         found = np.zeros(array.shape, bool)
@@ -412,7 +430,18 @@ def _is_in(array: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.isin(array, values)
 
 
-def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData:
+def _boundary_faces(mask: np.ndarray) -> int:
+    """Voxel faces between a set and an unset voxel: ``sum(count_nonzero(diff(mask, axis)))``,
+    a slab of slices at a time (no temporary array of the mask's size)."""
+    total, step = 0, max(1, (1 << 22) // max(1, mask[0].size))
+    for first in range(0, len(mask), step):
+        slab, core = mask[first:first + step + 1], mask[first:first + step]  # one slice more for z
+        total += int(np.count_nonzero(slab[1:] != slab[:-1]))
+        total += int(np.count_nonzero(core[:, 1:] != core[:, :-1])) + int(np.count_nonzero(core[:, :, 1:] != core[:, :, :-1]))
+    return total
+
+
+def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtkPolyData:
     """The surface of a label's voxels (:func:`surface_from_label`), made on the label's box.
 
     ``box`` ((z, y, x) slices holding every voxel of ``values``) spares the scan of the whole
@@ -434,16 +463,18 @@ def _label_mesh(image: sitk.Image, values, path, *, box=None) -> vtk.vtkPolyData
         if box is None:
             return surface_from_label(image, values)  # refuses the empty label
         part = _cropped(image, box)
-        mask = _is_in(array[box], values)
-        # Discrete flying edges puts about two triangles on each voxel face of the boundary.
-        faces = sum(int(np.count_nonzero(np.diff(mask, axis=axis))) for axis in range(3))
         spacing = np.asarray(image.GetSpacing())
         factors = np.maximum(1, np.round(COARSE_VOXEL_MM / spacing)).astype(np.int64)
+        # Blocks on the image's own grid (from voxel 0), whatever the box: the aligned box
+        # holds the box at its end, so one mask serves both (a view of the box's part).
+        start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
+        aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
+        aligned_mask = _is_in(array[aligned], values)
+        mask = aligned_mask[tuple(slice(b.start - a, None) for a, b in zip(start, box))]
+        # Discrete flying edges puts about two triangles on each voxel face of the boundary.
+        faces = _boundary_faces(mask)
         if 2 * faces > MAX_LABEL_TRIANGLES and np.prod(factors) > 1:
-            # Blocks on the image's own grid (from voxel 0), whatever the box.
-            start = [b.start - b.start % f for b, f in zip(box, factors[::-1])]
-            aligned = tuple(slice(a, b.stop) for a, b in zip(start, box))
-            blocks = _coarse_label(_is_in(array[aligned], values), _cropped(image, aligned), factors)
+            blocks = _coarse_label(aligned_mask, _cropped(image, aligned), factors)
             voxels_mm3 = np.count_nonzero(mask) * float(np.prod(spacing))
             if sitk.GetArrayViewFromImage(blocks).any():
                 coarse = surface_from_label(blocks, 1)
