@@ -37,6 +37,7 @@ set(MODULE_PYTHON_SCRIPTS
   liverplan/kernels/barrier.py
   liverplan/kernels/bspline.py
   liverplan/kernels/distance.py
+  liverplan/kernels/distance_grid.py
   liverplan/kernels/efa.py
   liverplan/kernels/geometry.py
   liverplan/kernels/grids.py

@@ -44,7 +44,7 @@ _SUBMODULES = {
     "errors": "errors",
     "cli": "cli",
     "commands": "commands",
-    **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "efa", "geometry", "grids", "sides", "validation")},
+    **{name: f"kernels.{name}" for name in ("barrier", "bspline", "distance", "distance_grid", "efa", "geometry", "grids", "sides", "validation")},
     **{name: f"cases.{name}" for name in ("case", "casefiles", "io", "layouts", "names", "phantom")},
     **{
         name: f"stages.{name}"

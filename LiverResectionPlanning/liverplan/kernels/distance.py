@@ -12,6 +12,7 @@ them for many points at once, querying few of them.
 from __future__ import annotations
 
 import atexit
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -20,6 +21,7 @@ from scipy.spatial import cKDTree
 from vtk.util import numpy_support
 
 from ..errors import InputError
+from .distance_grid import BoundGrid
 from .geometry import as_points, clean_triangulate, points_of, triangles_of
 
 __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
@@ -113,6 +115,18 @@ class ClosedSurface:
         self.triangle_radius = float(np.linalg.norm(corners - self.triangle_centroids[:, None], axis=2).max())
         edge_vectors = self.points[self.edges[:, 1]] - self.points[self.edges[:, 0]]
         self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
+        self._grid: BoundGrid | None = None
+        self._grid_lock = threading.Lock()
+
+    @property
+    def grid(self) -> BoundGrid:
+        """The surface's :class:`~liverplan.kernels.distance_grid.BoundGrid` (proven lower
+        bounds and signs at grid nodes), built on first use (0.1-0.3 s on liver-case-a's
+        surfaces, docs/performance.md) and kept with the surface."""
+        with self._grid_lock:  # stages running in parallel may ask for it at once
+            if self._grid is None:
+                self._grid = BoundGrid(self.points, self.triangles, lambda p: exact_signed(self.distance, p))
+            return self._grid
 
     def box_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
@@ -257,9 +271,10 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, upper: boo
     ``needed`` (mm, one value or one per point).
 
     Most points of a resection surface are far from the liver's boundary, a vessel or a
-    tumour, and a KD-tree query per point was most of a re-evaluation's cost. So one
-    point per cell of a coarse grid (``CELL_LEVELS_MM``, coarse to fine) is queried
-    first, and ``d(p) >= d(r) - |p - r|`` (distances are 1-Lipschitz) from its cell's
+    tumour, and a KD-tree query per point was most of a re-evaluation's cost. So the
+    surface's bound grid (:attr:`ClosedSurface.grid`, one gather) rules out first every
+    point it proves farther than it needs; of the others, one point per cell of a coarse
+    grid (``CELL_LEVELS_MM``, coarse to fine) is queried and ``d(p) >= d(r) - |p - r|`` (distances are 1-Lipschitz) from its cell's
     representative ``r`` rules out the others of its cell that are provably farther than
     they need; only the points left are queried themselves.
 
@@ -272,9 +287,9 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, upper: boo
     """
     count = len(points)
     needed = np.broadcast_to(np.asarray(needed, dtype=np.float64), (count,))
-    lower = np.zeros(count)
+    lower = solid.grid.lower(points) if count else np.zeros(0)
     highest = np.full(count, np.inf)
-    active = np.arange(count)
+    active = np.flatnonzero(lower <= needed)
     for size in CELL_LEVELS_MM:
         if len(active) < 4096:
             break
@@ -354,10 +369,20 @@ def _propagate_signs(solid, points, triangles, values, known, lower) -> np.ndarr
     Every edge with an end that is not known cannot cross the surface (that end's lower
     bound exceeds the edge's length), so each connected set of such vertices has one
     sign: that of a known neighbour, else of one exact evaluation. Vertices outside the
-    surface's box are outside. ``values`` holds the exact values where known and the
+    surface's box are outside; the bound grid (:attr:`ClosedSurface.grid`) proves the
+    sign of most others at once, and only the rest go through the mesh's edges. ``values`` holds the exact values where known and the
     magnitude's lower bound elsewhere; it is returned signed.
     """
     far = ~known & solid.in_box(points)
+    if not far.any():
+        return values
+    far_index = np.flatnonzero(far)
+    _, proven = solid.grid.lower_and_sign(points[far_index])
+    signed = far_index[proven != 0]
+    values[signed] *= proven[proven != 0]
+    known = known.copy()
+    known[signed] = True  # their sign is known, which is all the neighbours need
+    far[signed] = False
     if not far.any():
         return values
     from scipy.sparse import coo_matrix

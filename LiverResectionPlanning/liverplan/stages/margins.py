@@ -252,7 +252,14 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
     cutoff = max(threshold_mm, float(solid.bounds(points[nearest : nearest + 1])[1][0]))
     near = np.flatnonzero(box_distance <= cutoff)
     near_points = points[near]
-    lower, upper = solid.bounds(near_points)
+    # Nothing farther than the cutoff can be the minimum or below the threshold: the bound
+    # grid rules most points out at once, and the KD-tree search of the others stops just
+    # above it (a full-range query of every point was most of this stage's time).
+    beyond = cutoff * (1 + 1e-9) + 1e-9
+    lower, upper = solid.grid.lower(near_points), np.full(len(near), np.inf)
+    close = np.flatnonzero(lower <= beyond)
+    bound, upper[close] = solid.bounds(near_points[close], beyond=beyond)
+    lower[close] = np.maximum(lower[close], bound)
     lower = np.maximum(lower, box_distance[near])
     boxed = np.flatnonzero(box_distance[near] == 0)
     signed = np.full(len(near), np.nan)
@@ -374,7 +381,8 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
     """Distances to the nearest tumour for :func:`margin_map` with ``exact_below_mm``.
 
     Per tumour, bounds ``lower <= d <= upper`` (the vertex bounds where the distance may
-    be within ``reach``; exact in the tumour's box, where the sign is in doubt); the
+    be within ``reach``; exact in the tumour's box where the bound grid does not prove
+    the point outside, as the sign is in doubt there); the
     nearest tumour's distance lies in ``[min lower, min upper]``. A vertex whose
     interval starts at ``below`` or more and lies in one risk class (``steps``: 0,
     threshold, threshold + uncertainty) keeps the interval's middle; the others are
@@ -387,6 +395,7 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
         lower, uppers[k] = lower_bounds(solid, points, reach, upper=True)
         lower = np.maximum(lower, solid.box_distance(points))
         boxed = np.flatnonzero(solid.in_box(points))
+        boxed = boxed[solid.grid.lower_and_sign(points[boxed])[1] <= 0]
         lower[boxed] = uppers[k, boxed] = exact_signed(solid.distance, points[boxed])
         known[k, boxed] = True
         lowers[k] = lower

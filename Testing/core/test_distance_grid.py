@@ -1,0 +1,103 @@
+"""The bound grid: proven lower bounds and signs against exact VTK distances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from liverplan import phantom
+from liverplan.kernels.distance import ClosedSurface, exact_signed
+from liverplan.kernels.distance_grid import BoundGrid, surface_samples
+from liverplan.kernels.geometry import points_of
+
+
+def _check(solid: ClosedSurface, points: np.ndarray) -> tuple[float, float]:
+    """Bounds and signs of the grid at ``points`` against exact distances; returns the
+    mean slack of the bound and the fraction of points whose sign it proves."""
+    exact = exact_signed(solid.distance, points)
+    lower, sign = solid.grid.lower_and_sign(points)
+    assert np.all(lower >= 0)
+    assert np.all(lower <= np.abs(exact)), float(np.max(lower - np.abs(exact)))
+    np.testing.assert_array_equal(solid.grid.lower(points), np.maximum(lower, solid.box_distance(points)))
+    proven = sign != 0
+    np.testing.assert_array_equal(sign[proven], np.sign(exact[proven]))
+    return float(np.mean(np.abs(exact) - lower)), float(np.mean(proven))
+
+
+def _around(solid: ClosedSurface, count: int, seed: int, reach: float = 30.0) -> np.ndarray:
+    """Random points in the surface's box grown by ``reach`` (beyond the grid too), and
+    points within 3 mm of its vertices (where bounds and signs are hardest)."""
+    rng = np.random.default_rng(seed)
+    box = solid.low - reach + rng.random((count, 3)) * (solid.high - solid.low + 2 * reach)
+    near = solid.points[rng.integers(0, len(solid.points), count)] + rng.normal(0.0, 1.5, (count, 3))
+    return np.concatenate([box, near])
+
+
+def test_samples_cover_every_triangle_within_delta():
+    mesh = phantom.sphere_mesh((0.0, 0.0, 0.0), 10.0, resolution=12)  # 5 mm triangles
+    solid = ClosedSurface(mesh, "sphere")
+    delta = 0.4
+    samples = surface_samples(solid.points, solid.triangles, delta)
+    # Dense random points on the triangles are all within delta of a sample.
+    rng = np.random.default_rng(3)
+    weights = rng.dirichlet((1.0, 1.0, 1.0), size=(len(solid.triangles), 40))
+    corners = solid.points[solid.triangles]
+    on_surface = np.einsum("tkc,tcj->tkj", weights, corners).reshape(-1, 3)
+    from scipy.spatial import cKDTree
+
+    gap, _ = cKDTree(samples).query(on_surface)
+    assert gap.max() <= delta
+
+
+@pytest.mark.parametrize(
+    "mesh",
+    [
+        phantom.sphere_mesh((3.0, -7.0, 11.0), 12.0, resolution=48),
+        # Asymmetric: a flat, tilted ellipsoid and a thin cylinder (thinner than the grid's
+        # step in places, where no node far from the surface is inside).
+        phantom.sphere_mesh((10.0, 0.0, -4.0), 1.0, resolution=40, semi_axes=(30.0, 8.0, 3.0)),
+        phantom.cylinder_mesh((0.0, 0.0, 0.0), (40.0, 25.0, -10.0), 1.2, resolution=24),
+    ],
+    ids=["sphere", "flat-ellipsoid", "thin-cylinder"],
+)
+def test_grid_bounds_and_signs_are_proven_on_phantoms(mesh):
+    solid = ClosedSurface(mesh, "phantom")
+    slack, proven = _check(solid, _around(solid, 4000, seed=1))
+    assert proven > 0.5  # most points far from the surface get their sign from the grid
+    grid = solid.grid
+    assert slack < 2.0 * grid.spacing_mm + 2.0  # and the bound is useful, not just zero
+    assert grid.build_seconds > 0
+
+
+def test_grid_bounds_against_an_analytic_sphere():
+    radius = 15.0
+    solid = ClosedSurface(phantom.sphere_mesh((0.0, 0.0, 0.0), radius, resolution=96), "sphere")
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-40.0, 40.0, (5000, 3))
+    lower, sign = solid.grid.lower_and_sign(points)
+    # The inscribed mesh lies within 0.1 mm of the sphere: 2 mm from it, the sign is the sphere's.
+    analytic = np.linalg.norm(points, axis=1) - radius
+    assert np.all(lower <= np.abs(exact_signed(solid.distance, points)))
+    far = np.abs(analytic) > 2.0
+    assert np.all(sign[far & (sign != 0)] == np.sign(analytic[far & (sign != 0)]))
+
+
+@pytest.mark.data
+def test_grid_bounds_and_signs_are_proven_on_the_real_case(case_a):
+    for name, mesh in [("liver", case_a.liver), ("tumour", case_a.tumours[0]), *case_a.vessels.items()]:
+        solid = ClosedSurface(mesh, name)
+        slack, proven = _check(solid, _around(solid, 5000, seed=2))
+        assert proven > 0.4, name  # half the points are within about 2 mm of it
+        # As tight on average as the nearest-vertex bound d_v - h the KD-tree gives.
+        points = _around(solid, 5000, seed=2)
+        exact = np.abs(exact_signed(solid.distance, points))
+        vertex_lower, _ = solid.bounds(points)
+        assert slack <= float(np.mean(exact - np.maximum(vertex_lower, 0.0))) + 0.5, name
+
+
+def test_grid_is_built_once_per_surface():
+    solid = ClosedSurface(phantom.sphere_mesh((0.0, 0.0, 0.0), 5.0, resolution=16), "sphere")
+    first = solid.grid
+    assert solid.grid is first and isinstance(first, BoundGrid)
+    points = points_of(phantom.sphere_mesh((0.0, 0.0, 0.0), 9.0, resolution=16))
+    assert np.all(first.lower(points) > 0) and np.all(first.lower_and_sign(points)[1] == 1)
