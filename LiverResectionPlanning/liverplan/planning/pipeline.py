@@ -139,6 +139,11 @@ class PlanParameters:
             raise InputError(f"parameters: {exc}") from None
 
 
+#: Run volumetry in a worker thread beside the distance stages (False: one after the other,
+#: the same numbers; the tests compare both).
+PARALLEL_STAGES = True
+
+
 class _StageTimer:
     """Times stages and reports progress; fractions are spread over the stages."""
 
@@ -156,6 +161,45 @@ class _StageTimer:
         self.fraction = min(1.0, self.fraction + weight)
         log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
         return result
+
+    def start(self, name: str, weight: float, function: Callable, *args, **kwargs) -> Callable[[], Any]:
+        """Like :meth:`run`, but ``function`` runs in a worker thread while the caller goes
+        on; returns ``finish()``, which joins the thread and returns the result or raises
+        its exception as it is (call it on every path: no thread outlives the stage).
+        Progress is reported here, on the calling thread (the Slicer callback touches Qt),
+        in the order the stages are started."""
+        import threading
+
+        if self.progress is not None:
+            self.progress(self.fraction, name)
+        self.timings[name] = 0.0  # keeps the stages' order in the timings
+        outcome: dict[str, Any] = {}
+
+        def work() -> None:
+            begin = time.perf_counter()
+            try:
+                outcome["result"] = function(*args, **kwargs)
+            except BaseException as error:  # handed to the caller by finish()
+                outcome["error"] = error
+            outcome["seconds"] = time.perf_counter() - begin
+
+        thread = threading.Thread(target=work, name=f"liverplan {name}", daemon=True)
+        if PARALLEL_STAGES:
+            thread.start()
+        else:
+            work()
+        self.fraction = min(1.0, self.fraction + weight)
+
+        def finish():
+            if thread.ident is not None:  # started (not run here serially)
+                thread.join()
+            self.timings[name] = outcome["seconds"]
+            if "error" in outcome:
+                raise outcome.pop("error")
+            log.debug("%s: %.1f ms (in parallel)", name, self.timings[name] * 1000)
+            return outcome["result"]
+
+        return finish
 
     def done(self) -> None:
         if self.progress is not None:
@@ -227,18 +271,32 @@ def _evaluate(
 
     mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
-    volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
-    # Margins and vessel contacts both measure the part of the surface inside the liver.
-    inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
-    margins = timer.run(
-        "margins", 0.07, margin_stage.safety_margins, inside, case.tumours, threshold_mm=parameters.margin_threshold_mm
+    # Volumetry needs only the mesh and the labelmap: it runs in a worker thread while the
+    # distance stages run here (SimpleITK, scipy and numpy release the GIL; VTK's calls
+    # hold it, so no two of them run at once). Every stage only reads the shared mesh.
+    volumetry_done = timer.start(
+        "volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours
     )
-    mesh = timer.run(
-        "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm,
-        exact_within_mm=parameters.margin_threshold_mm + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
-        exact_below_mm=parameters.margin_threshold_mm,
-    )
-    contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
+    try:
+        # Margins and vessel contacts both measure the part of the surface inside the liver.
+        inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
+        margins = timer.run(
+            "margins", 0.07, margin_stage.safety_margins, inside, case.tumours,
+            threshold_mm=parameters.margin_threshold_mm,
+        )
+        mapped = timer.run(
+            "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours,
+            threshold_mm=parameters.margin_threshold_mm,
+            exact_within_mm=parameters.margin_threshold_mm + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
+            exact_below_mm=parameters.margin_threshold_mm,
+        )
+        contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
+    except BaseException:
+        # Run serially, volumetry would have failed first: its error wins.
+        volumetry_done()
+        raise
+    volumetry = volumetry_done()
+    mesh = mapped
     timer.done()
     return {
         "surface_mesh": mesh,
