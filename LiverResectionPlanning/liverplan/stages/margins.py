@@ -260,6 +260,10 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
     close = np.flatnonzero(lower <= beyond)
     bound, upper[close] = solid.bounds(near_points[close], beyond=beyond)
     lower[close] = np.maximum(lower[close], bound)
+    # Those the bounds leave in doubt (a candidate for the minimum, or on both sides of the
+    # threshold) take the tighter bound of their nearest vertices' own triangles.
+    doubt = close[(lower[close] <= upper.min()) | ((lower[close] < threshold_mm) & (upper[close] >= threshold_mm))]
+    lower[doubt] = np.maximum(lower[doubt], solid.local_lower(near_points[doubt], beyond=beyond))
     lower = np.maximum(lower, box_distance[near])
     boxed = np.flatnonzero(box_distance[near] == 0)
     signed = np.full(len(near), np.nan)
@@ -400,9 +404,15 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
         known[k, boxed] = True
         lowers[k] = lower
     low, high = lowers.min(axis=0), uppers.min(axis=0)
-    classes = np.searchsorted(steps, low, side="right"), np.searchsorted(steps, high, side="right")
+    undecided = _undecided(low, high, below, steps)
+    # The points left in doubt take the tighter bounds of their nearest vertices' own
+    # triangles before any exact evaluation.
+    for k, solid in enumerate(solids):
+        doubt = undecided[~known[k, undecided] & (lowers[k, undecided] <= high[undecided])]
+        lowers[k, doubt] = np.maximum(lowers[k, doubt], solid.local_lower(points[doubt], beyond=reach))
+    low = lowers.min(axis=0)
     distance = np.where(np.isfinite(high), 0.5 * (low + high), low)
-    undecided = np.flatnonzero((low < below) | (classes[0] != classes[1]))
+    undecided = _undecided(low, high, below, steps)
     for k, solid in enumerate(solids):
         # Only a tumour whose lower bound is within the nearest's upper bound can be the nearest.
         wanted = undecided[~known[k, undecided] & (lowers[k, undecided] <= high[undecided])]
@@ -410,6 +420,12 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
         known[k, wanted] = True
     distance[undecided] = lowers[:, undecided].min(axis=0)
     return distance
+
+
+def _undecided(low, high, below: float, steps: np.ndarray) -> np.ndarray:
+    """Points whose interval ``[low, high]`` starts below ``below`` or spans two classes."""
+    classes = np.searchsorted(steps, low, side="right"), np.searchsorted(steps, high, side="right")
+    return np.flatnonzero((low < below) | (classes[0] != classes[1]))
 
 
 def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtk.vtkColorTransferFunction:
