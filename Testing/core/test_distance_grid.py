@@ -101,3 +101,37 @@ def test_grid_is_built_once_per_surface():
     assert solid.grid is first and isinstance(first, BoundGrid)
     points = points_of(phantom.sphere_mesh((0.0, 0.0, 0.0), 9.0, resolution=16))
     assert np.all(first.lower(points) > 0) and np.all(first.lower_and_sign(points)[1] == 1)
+
+
+@pytest.mark.parametrize("beyond", [np.inf, 6.0])
+def test_nearest_vertex_bounds_are_bounds_and_at_least_the_vertex_bound(beyond):
+    # Triangles of very different sizes: a coarse and a fine sphere glued by nothing but
+    # the KD-tree (one mesh of both), so the largest triangle is far from most points.
+    from liverplan.kernels.geometry import polydata_from_arrays, triangles_of
+
+    coarse = phantom.sphere_mesh((0.0, 0.0, 0.0), 10.0, resolution=10)
+    fine = phantom.sphere_mesh((40.0, 0.0, 0.0), 10.0, resolution=64)
+    points = np.concatenate([points_of(coarse), points_of(fine)])
+    triangles = np.concatenate([triangles_of(coarse), triangles_of(fine) + coarse.GetNumberOfPoints()])
+    solid = ClosedSurface(polydata_from_arrays(points, triangles), "two spheres")
+    probes = _around(solid, 3000, seed=4, reach=10.0)
+    exact = np.abs(exact_signed(solid.distance, probes))
+    local = solid.local_lower(probes, beyond=beyond)
+    assert np.all(local <= exact + 1e-9)
+    vertex_lower, _ = solid.bounds(probes, beyond=beyond)
+    assert np.all(local >= np.minimum(vertex_lower, beyond) - 1e-9)
+    # Tighter near the fine sphere, whose triangles are much smaller than the coarse one's.
+    near_fine = (np.linalg.norm(probes - (40.0, 0.0, 0.0), axis=1) < 14.0) & (exact < min(beyond, 4.0))
+    assert near_fine.sum() > 100
+    assert np.mean(local[near_fine] - vertex_lower[near_fine]) > 0.3  # 0.55 mm measured
+
+
+@pytest.mark.data
+def test_nearest_vertex_bounds_on_the_real_case(case_a):
+    for name, mesh in [("tumour", case_a.tumours[0]), *case_a.vessels.items()]:
+        solid = ClosedSurface(mesh, name)
+        probes = _around(solid, 3000, seed=6, reach=15.0)
+        exact = np.abs(exact_signed(solid.distance, probes))
+        local = solid.local_lower(probes, beyond=20.0)
+        assert np.all(local <= exact + 1e-9), name
+        assert np.all(local >= np.minimum(solid.bounds(probes, beyond=20.0)[0], 20.0) - 1e-9), name

@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from vtk.util import numpy_support
 
 from ..errors import InputError
-from .distance_grid import BoundGrid
+from .distance_grid import BoundGrid, nearest_vertices_lower, vertex_corner_bounds
 from .geometry import as_points, clean_triangulate, points_of, triangles_of
 
 __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
@@ -101,24 +101,6 @@ def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
     return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
 
 
-def _vertex_corner_bounds(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Per vertex, the largest :func:`_corner_bound` of the triangles around it (mm)."""
-    a, b, c = (points[triangles[:, k]] for k in range(3))
-    ab, bc, ca = (np.linalg.norm(u, axis=1) for u in (b - a, c - b, a - c))
-    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
-    own = np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)) * (1 + 1e-9)
-    slack = np.zeros(len(points))
-    for k in range(3):
-        np.maximum.at(slack, triangles[:, k], own)
-    return slack
-
-
-#: Nearest vertices whose own triangles bound a point's distance (:meth:`ClosedSurface.bounds`).
-NEAREST_VERTICES = 8
-
-
 class ClosedSurface:
     """A closed mesh with the structures the bounds need."""
 
@@ -127,7 +109,7 @@ class ClosedSurface:
         self.tree = cKDTree(self.points)
         self.corner_bound = _corner_bound(self.points, self.triangles)
         # The corner bound of each vertex's own triangles, and 0 for the tree's "no vertex".
-        self.vertex_slack = np.append(_vertex_corner_bounds(self.points, self.triangles), 0.0)
+        self.vertex_slack = np.append(vertex_corner_bounds(self.points, self.triangles), 0.0)
         self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
         self.distance = _implicit_distance(self.polydata)
         corners = self.points[self.triangles]
@@ -171,29 +153,10 @@ class ClosedSurface:
         return upper - self.corner_bound, upper
 
     def local_lower(self, points: np.ndarray, *, beyond: float = np.inf) -> np.ndarray:
-        """A lower bound of the unsigned distance of points to the surface from their
-        ``NEAREST_VERTICES`` nearest vertices' own triangles: never below ``d_v - h`` but
-        where capped at ``beyond`` (then the distance is at least ``beyond``).
-
-        The closest point ``q`` lies in a triangle ``T`` with a corner ``v`` within ``h_T``
-        of it, so ``d >= |p - v| - h_v`` with ``h_v`` the largest ``h_T`` around ``v``;
-        over the nearest vertices ``v_1..v_k`` that is ``min_i (|p - v_i| - h_{v_i})``,
-        and every other vertex is at least as far as ``v_k``, so ``d >= min(min_i (|p -
-        v_i| - h_{v_i}), |p - v_k| - h)``. Tighter than ``d_v - h`` where the triangles
-        near ``p`` are smaller than the largest (vessels: median ``h_T`` a quarter of the
-        largest on liver-case-a), for about four times a nearest-vertex query.
-        """
-        count = min(NEAREST_VERTICES, len(self.points))
-        reach = beyond + self.corner_bound if np.isfinite(beyond) else np.inf
-        gap, index = self.tree.query(points, k=count, distance_upper_bound=reach)
-        gap, index = gap.reshape(len(points), count), index.reshape(len(points), count)
-        lower = np.min(gap - self.vertex_slack[index], axis=1)  # a missing vertex: inf
-        # Vertices beyond the last one found (none when those are all of them), or beyond
-        # the reach when fewer were found.
-        found_all = np.isfinite(gap[:, -1])
-        last = gap[:, -1] if count < len(self.points) else np.where(found_all, np.inf, reach)
-        lower = np.minimum(lower, np.where(found_all, last, reach) - self.corner_bound)
-        return np.minimum(lower, beyond)
+        """Lower bounds of the unsigned distance from the nearest vertices' own triangles
+        (:func:`~liverplan.kernels.distance_grid.nearest_vertices_lower`): never below
+        ``d_v - h`` but where capped at ``beyond``; tighter and dearer than :meth:`bounds`."""
+        return nearest_vertices_lower(self.tree, self.vertex_slack, self.corner_bound, points, beyond=beyond)
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
         return np.all((points >= self.low) & (points <= self.high), axis=1)

@@ -25,6 +25,9 @@ which is still a node). Signs: a segment from ``n`` shorter than ``d(n)`` does n
 the surface, so 6-neighbours ``n, m`` with ``G(n) > s`` have one sign, every connected
 set of such nodes has one sign (one exact evaluation each, VTK's), and a point ``p`` with
 ``G(n) > |p - n|`` has the sign of its node ``n``.
+
+:func:`nearest_vertices_lower` is the other precomputed bound: each vertex's own corner
+bound (:func:`vertex_corner_bounds`) instead of the mesh's largest.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["BoundGrid", "surface_samples"]
+__all__ = ["BoundGrid", "surface_samples", "vertex_corner_bounds", "nearest_vertices_lower"]
 
 log = logging.getLogger(__name__)
 
@@ -162,3 +165,52 @@ class BoundGrid:
         bound = self.bound.ravel()[flat].astype(np.float64)
         sign = np.where(bound > gap, self.sign.ravel()[flat], 0).astype(np.int8)
         return np.maximum(bound - gap, 0.0), sign
+
+
+def vertex_corner_bounds(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Per vertex (v,), the largest corner bound ``h_T`` of the triangles around it (mm):
+    every point of a triangle lies within ``h_T = min(circumradius, longest edge)`` of one
+    of its corners (``liverplan.kernels.distance._corner_bound``, the mesh's largest)."""
+    a, b, c = (points[triangles[:, k]] for k in range(3))
+    ab, bc, ca = (np.linalg.norm(u, axis=1) for u in (b - a, c - b, a - c))
+    twice_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        circumradius = np.where(twice_area > 0, ab * bc * ca / (2.0 * twice_area), np.inf)
+    own = np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)) * (1 + 1e-9)
+    slack = np.zeros(len(points))
+    for k in range(3):
+        np.maximum.at(slack, triangles[:, k], own)
+    return slack
+
+
+#: Nearest vertices whose own triangles bound a point's distance (:func:`nearest_vertices_lower`).
+NEAREST_VERTICES = 8
+
+
+def nearest_vertices_lower(tree, vertex_slack: np.ndarray, corner_bound: float, points: np.ndarray, *,
+                           beyond: float = np.inf) -> np.ndarray:
+    """A lower bound of the unsigned distance of points to a mesh from their
+    ``NEAREST_VERTICES`` nearest vertices' own triangles (mm).
+
+    The closest point ``q`` lies in a triangle ``T`` with a corner ``v`` within ``h_T`` of
+    it, so ``d >= |p - v| - h_v`` with ``h_v`` the largest ``h_T`` around ``v``
+    (``vertex_slack``, (v + 1,), 0 last for the KD-tree's "no vertex"); over the nearest
+    vertices ``v_1..v_k`` that is ``min_i (|p - v_i| - h_{v_i})``, and every other vertex is
+    at least as far as ``v_k``, so ``d >= min(min_i (|p - v_i| - h_{v_i}), |p - v_k| - h)``
+    with ``h = corner_bound`` (the largest). Never below ``d_v - h``, but capped at
+    ``beyond`` (the distance is then at least ``beyond``); tighter where the triangles
+    near ``p`` are smaller than the largest (vessels: median ``h_T`` a quarter of the
+    largest on liver-case-a), for about four times a nearest-vertex query.
+    """
+    vertices = len(vertex_slack) - 1
+    count = min(NEAREST_VERTICES, vertices)
+    reach = beyond + corner_bound if np.isfinite(beyond) else np.inf
+    gap, index = tree.query(points, k=count, distance_upper_bound=reach)
+    gap, index = gap.reshape(len(points), count), index.reshape(len(points), count)
+    lower = np.min(gap - vertex_slack[index], axis=1)  # a missing vertex: inf
+    # Vertices beyond the last one found (none when those are all of them), or beyond the
+    # reach when fewer were found.
+    found_all = np.isfinite(gap[:, -1])
+    last = gap[:, -1] if count < vertices else np.where(found_all, np.inf, reach)
+    lower = np.minimum(lower, np.where(found_all, last, reach) - corner_bound)
+    return np.minimum(lower, beyond)

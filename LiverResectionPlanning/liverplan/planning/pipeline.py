@@ -162,44 +162,59 @@ class _StageTimer:
         log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
         return result
 
-    def start(self, name: str, weight: float, function: Callable, *args, **kwargs) -> Callable[[], Any]:
-        """Like :meth:`run`, but ``function`` runs in a worker thread while the caller goes
-        on; returns ``finish()``, which joins the thread and returns the result or raises
-        its exception as it is (call it on every path: no thread outlives the stage).
-        Progress is reported here, on the calling thread (the Slicer callback touches Qt),
-        in the order the stages are started."""
+    def start(self, stages) -> Callable[[], tuple]:
+        """Run ``stages`` one after the other in a worker thread while the caller goes on.
+
+        ``stages`` is a list of ``(name, weight, function, args, kwargs)``. The first is
+        reported now; the caller reports the others with :meth:`announce` where they
+        would have run (progress stays on the calling thread, which Slicer's callback
+        needs, and in the order of a serial run). Returns ``finish(only=None)``, which joins
+        the thread and returns the stages' results, or raises the first error as it is
+        (with ``only``, a sequence of stage names: only an error of one of them). Call it on
+        every path: no thread outlives the evaluation.
+        """
         import threading
 
+        name, weight = stages[0][:2]
         if self.progress is not None:
             self.progress(self.fraction, name)
         self.timings[name] = 0.0  # keeps the stages' order in the timings
-        outcome: dict[str, Any] = {}
+        self.fraction = min(1.0, self.fraction + weight)
+        outcome: dict[str, Any] = {"results": [], "seconds": {}}
 
         def work() -> None:
-            begin = time.perf_counter()
             try:
-                outcome["result"] = function(*args, **kwargs)
+                for stage, _, function, args, kwargs in stages:
+                    begin = time.perf_counter()
+                    outcome["results"].append(function(*args, **kwargs))
+                    outcome["seconds"][stage] = time.perf_counter() - begin
             except BaseException as error:  # handed to the caller by finish()
-                outcome["error"] = error
-            outcome["seconds"] = time.perf_counter() - begin
+                outcome["error"], outcome["failed"] = error, stage
 
         thread = threading.Thread(target=work, name=f"liverplan {name}", daemon=True)
         if PARALLEL_STAGES:
             thread.start()
         else:
             work()
-        self.fraction = min(1.0, self.fraction + weight)
 
-        def finish():
+        def finish(only=None) -> tuple:
             if thread.ident is not None:  # started (not run here serially)
                 thread.join()
-            self.timings[name] = outcome["seconds"]
-            if "error" in outcome:
+            self.timings.update(outcome["seconds"])
+            if "error" in outcome and (only is None or outcome["failed"] in only):
                 raise outcome.pop("error")
-            log.debug("%s: %.1f ms (in parallel)", name, self.timings[name] * 1000)
-            return outcome["result"]
+            for stage, seconds in outcome["seconds"].items():
+                log.debug("%s: %.1f ms (in a worker thread)", stage, seconds * 1000)
+            return tuple(outcome["results"])
 
         return finish
+
+    def announce(self, name: str, weight: float) -> None:
+        """Report a stage that :meth:`start` runs in its worker, where it would have run."""
+        if self.progress is not None:
+            self.progress(self.fraction, name)
+        self.timings.setdefault(name, 0.0)
+        self.fraction = min(1.0, self.fraction + weight)
 
     def done(self) -> None:
         if self.progress is not None:
@@ -271,32 +286,32 @@ def _evaluate(
 
     mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
-    # Volumetry needs only the mesh and the labelmap: it runs in a worker thread while the
-    # distance stages run here (SimpleITK, scipy and numpy release the GIL; VTK's calls
-    # hold it, so no two of them run at once). Every stage only reads the shared mesh.
-    volumetry_done = timer.start(
-        "volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours
-    )
+    # Volumetry and the margin map need only the mesh, the labelmap and the tumours: they run
+    # in a worker thread while the clip, the margins and the vessel contacts run here
+    # (SimpleITK, scipy and numpy release the GIL; VTK's calls hold it, so no two of them
+    # run at once). Every stage only reads the shared mesh and the case's surfaces.
+    threshold = parameters.margin_threshold_mm
+    map_options = {
+        "threshold_mm": threshold, "exact_below_mm": threshold,
+        "exact_within_mm": threshold + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
+    }
+    worker_done = timer.start([
+        ("volumetry", 0.2, volumetry_stage.resection_volumes, (label, mesh), {"tumours": case.tumours}),
+        ("margin map", 0.02, margin_stage.margin_map, (mesh, case.tumours), map_options),
+    ])
     try:
         # Margins and vessel contacts both measure the part of the surface inside the liver.
         inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
         margins = timer.run(
-            "margins", 0.07, margin_stage.safety_margins, inside, case.tumours,
-            threshold_mm=parameters.margin_threshold_mm,
+            "margins", 0.07, margin_stage.safety_margins, inside, case.tumours, threshold_mm=threshold
         )
-        mapped = timer.run(
-            "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours,
-            threshold_mm=parameters.margin_threshold_mm,
-            exact_within_mm=parameters.margin_threshold_mm + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
-            exact_below_mm=parameters.margin_threshold_mm,
-        )
+        timer.announce("margin map", 0.02)
         contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
     except BaseException:
-        # Run serially, volumetry would have failed first: its error wins.
-        volumetry_done()
+        # In a serial run volumetry comes first: its error would have come out instead.
+        worker_done(only=("volumetry",))
         raise
-    volumetry = volumetry_done()
-    mesh = mapped
+    volumetry, mesh = worker_done()
     timer.done()
     return {
         "surface_mesh": mesh,

@@ -248,15 +248,18 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
     # both the threshold and an upper bound of the minimum cannot matter, so the rest of
     # the work is on the few points near the tumour.
     box_distance = solid.box_distance(points)
-    nearest = int(np.argmin(box_distance))
-    cutoff = max(threshold_mm, float(solid.bounds(points[nearest : nearest + 1])[1][0]))
+    # The grid's bound is at least the box distance; the nearest vertex distances of the
+    # points nearest by either bound an upper bound of the minimum.
+    grid_lower = solid.grid.lower(points)
+    probes = np.unique([int(np.argmin(box_distance)), int(np.argmin(grid_lower))])
+    cutoff = max(threshold_mm, float(solid.bounds(points[probes])[1].min()))
     near = np.flatnonzero(box_distance <= cutoff)
     near_points = points[near]
     # Nothing farther than the cutoff can be the minimum or below the threshold: the bound
     # grid rules most points out at once, and the KD-tree search of the others stops just
     # above it (a full-range query of every point was most of this stage's time).
     beyond = cutoff * (1 + 1e-9) + 1e-9
-    lower, upper = solid.grid.lower(near_points), np.full(len(near), np.inf)
+    lower, upper = grid_lower[near], np.full(len(near), np.inf)
     close = np.flatnonzero(lower <= beyond)
     bound, upper[close] = solid.bounds(near_points[close], beyond=beyond)
     lower[close] = np.maximum(lower[close], bound)
