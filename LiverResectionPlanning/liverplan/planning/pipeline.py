@@ -280,11 +280,20 @@ def _evaluate(
     surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None, pole=None, contour=None
 ) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
+    from ..kernels.bspline import single_threaded_blas
+
+    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
+    # Two threads already keep both cores busy: BLAS threads (the margins' area sums) only
+    # wait for a core and spin (a third of the margins' CPU time on liver-case-a).
+    with single_threaded_blas():
+        return _evaluate_mesh(mesh, case, parameters, timer)
+
+
+def _evaluate_mesh(mesh, case: Case, parameters: PlanParameters, timer: _StageTimer) -> dict[str, Any]:
     from ..stages import labelmaps
     from ..stages import margins as margin_stage
     from ..stages import volumetry as volumetry_stage
 
-    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
     # Volumetry and the margin map need only the mesh, the labelmap and the tumours: they run
     # in a worker thread while the clip, the margins and the vessel contacts run here
