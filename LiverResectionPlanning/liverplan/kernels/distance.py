@@ -378,8 +378,9 @@ def _propagate_signs(solid, points, triangles, values, known, lower) -> np.ndarr
     bound exceeds the edge's length), so each connected set of such vertices has one
     sign: that of a known neighbour, else of one exact evaluation. Vertices outside the
     surface's box are outside; the bound grid (:attr:`ClosedSurface.grid`) proves the
-    sign of most others at once, and only the rest go through the mesh's edges. ``values`` holds the exact values where known and the
-    magnitude's lower bound elsewhere; it is returned signed.
+    sign of most others at once, and only the rest go through the mesh's edges.
+    ``values`` holds the exact values where known and the magnitude's lower bound
+    elsewhere; it is returned signed.
     """
     far = ~known & solid.in_box(points)
     if not far.any():
@@ -396,23 +397,34 @@ def _propagate_signs(solid, points, triangles, values, known, lower) -> np.ndarr
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    far_edges = edges[far[edges[:, 0]] & far[edges[:, 1]]]
-    n = len(points)
-    graph = coo_matrix((np.ones(len(far_edges)), (far_edges[:, 0], far_edges[:, 1])), shape=(n, n))
-    _, component = connected_components(graph, directed=False)
+    # The edges (first ends, second ends: the rows of the three sides, side by side) and
+    # which of their ends are far; only edges touching a far vertex matter, and the graph
+    # is over the far vertices alone (numbered 0..m-1).
+    columns = [np.ascontiguousarray(triangles[:, k]) for k in range(3)]
+    first_end, second_end = np.concatenate(columns), np.concatenate(columns[1:] + columns[:1])
+    far_first, far_second = far[first_end], far[second_end]
+    far_index = np.flatnonzero(far)
+    number = np.full(len(points), -1, np.int64)
+    number[far_index] = np.arange(len(far_index))
+    both = far_first & far_second
+    graph = coo_matrix(
+        (np.ones(int(both.sum())), (number[first_end[both]], number[second_end[both]])),
+        shape=(len(far_index), len(far_index)),
+    )
+    _, compact = connected_components(graph, directed=False)
+    component = np.full(len(points), -1, np.int64)
+    component[far_index] = compact
     # The sign of each far component: from a known neighbour, else one exact evaluation.
-    sign = np.zeros(n)  # by component label
-    mixed = edges[far[edges[:, 0]] != far[edges[:, 1]]]
-    far_first = far[mixed[:, 0]]
-    far_end = np.where(far_first, mixed[:, 0], mixed[:, 1])
-    near_end = np.where(far_first, mixed[:, 1], mixed[:, 0])
+    sign = np.zeros(len(far_index))  # by component label
+    mixed = far_first != far_second
+    far_first = far_first[mixed]
+    far_end = np.where(far_first, first_end[mixed], second_end[mixed])
+    near_end = np.where(far_first, second_end[mixed], first_end[mixed])
     keep = known[near_end]
     labels, first = np.unique(component[far_end[keep]], return_index=True)
     neighbour_sign = np.sign(values[near_end[keep][first]])
     sign[labels] = np.where(neighbour_sign == 0, 1.0, neighbour_sign)
-    far_index = np.flatnonzero(far)
-    components = component[far_index]
+    components = compact
     missing, first_vertex = np.unique(components, return_index=True)
     unsigned = sign[missing] == 0
     if unsigned.any():
