@@ -133,6 +133,36 @@ def interleaved(today, baseline, repeat: int) -> tuple[list[float], list[float],
 cpu: list[tuple[str, float]] = []
 
 
+def serial_and_grids(edited, case, repeat: int) -> list[str]:
+    """Today's re-evaluation with its stages one after the other (``pipeline.PARALLEL_STAGES``
+    off) beside the parallel one, interleaved; and the one-off cost of the case's bound
+    grids (built by the warm-up, ``ClosedSurface.grid``)."""
+    def serial():
+        pipeline.PARALLEL_STAGES = False
+        try:
+            return edited.reevaluate(case)
+        finally:
+            pipeline.PARALLEL_STAGES = True
+
+    times, before, _, _ = interleaved(lambda: edited.reevaluate(case), lambda: _as_dict(serial()), repeat)
+    cpu_parallel = statistics.median(ms for which, ms in cpu if which == "today")
+    cpu_serial = statistics.median(ms for which, ms in cpu if which == "baseline")
+    surfaces = [("liver", case.liver)] + [(f"tumour {k + 1}", t) for k, t in enumerate(case.tumours)]
+    grids = [(name, distance.closed_surface(mesh, name).grid) for name, mesh in surfaces + list(case.vessels.items())]
+    return [
+        f"today with volumetry and the margin map in a worker thread / all stages on one thread (median of "
+        f"{repeat}): {statistics.median(times):.0f} / {statistics.median(before):.0f} ms wall, "
+        f"{cpu_parallel:.0f} / {cpu_serial:.0f} ms CPU",
+        "bound grids, built once per case (ms, nodes, spacing mm): " + "; ".join(
+            f"{name} {1000 * g.build_seconds:.0f} ({np.prod(g.shape) / 1e6:.1f}M, {g.spacing_mm:.2f})" for name, g in grids
+        ),
+    ]
+
+
+def _as_dict(plan) -> dict:
+    return {"timings": plan.timings}
+
+
 def _exponent(counts, times) -> float:
     return float(np.polyfit(np.log(counts), np.log(times), 1)[0])
 
@@ -161,6 +191,7 @@ def summary(repeat: int = 7) -> list[str]:
         then = statistics.median(1000.0 * t[name] for t in stages_before)
         parts.append(f"{name} {now:.0f} / {then:.0f}")
     lines.append("per stage, median ms today / baseline: " + "; ".join(parts))
+    lines.extend(serial_and_grids(edited, case, repeat))
     counts, today, baseline = [], [], []
     for liver in scaled_livers(case.liver):
         scaled = replace(case, liver=liver)
