@@ -103,3 +103,34 @@ def test_the_worker_is_joined_when_a_distance_stage_fails(edited, case, monkeypa
     with pytest.raises(RuntimeError, match="distance stage failed"):
         edited.reevaluate(case)
     assert finished.is_set()  # volumetry ran to its end before the error came out
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_the_error_of_the_first_stage_in_serial_order_comes_out(edited, case, monkeypatch, parallel):
+    """Stages as a serial run orders them (volumetry, clip, margins, margin map, vessel
+    contacts): with the map and the contacts both failing, the map's error comes out."""
+    from liverplan.stages import margins
+
+    class MapError(Exception):
+        pass
+
+    def map_fails(*args, **kwargs):
+        raise MapError("margin map")
+
+    def contacts_fail(*args, **kwargs):
+        raise RuntimeError("vessel contacts")
+
+    monkeypatch.setattr(pipeline, "PARALLEL_STAGES", parallel)
+    monkeypatch.setattr(margins, "margin_map", map_fails)
+    monkeypatch.setattr(margins, "vessel_contacts", contacts_fail)
+    with pytest.raises(MapError):
+        edited.reevaluate(case)
+    class MarginsError(Exception):
+        pass
+
+    def margins_fail(*args, **kwargs):
+        raise MarginsError("margins")
+
+    monkeypatch.setattr(margins, "safety_margins", margins_fail)
+    with pytest.raises(MarginsError):  # the margins come before the map
+        edited.reevaluate(case)

@@ -168,10 +168,10 @@ class _StageTimer:
         ``stages`` is a list of ``(name, weight, function, args, kwargs)``. The first is
         reported now; the caller reports the others with :meth:`announce` where they
         would have run (progress stays on the calling thread, which Slicer's callback
-        needs, and in the order of a serial run). Returns ``finish(only=None)``, which joins
-        the thread and returns the stages' results, or raises the first error as it is
-        (with ``only``, a sequence of stage names: only an error of one of them). Call it on
-        every path: no thread outlives the evaluation.
+        needs, and in the order of a serial run). Returns ``finish()``, which joins the
+        thread and returns ``(results, failure)``: the results of the stages that ran, and
+        ``(stage name, exception)`` of the one that failed (the worker stops there) or
+        None. Call it on every path: no thread outlives the evaluation.
         """
         import threading
 
@@ -197,17 +197,24 @@ class _StageTimer:
         else:
             work()
 
-        def finish(only=None) -> tuple:
+        def finish() -> tuple[list, tuple[str, BaseException] | None]:
             if thread.ident is not None:  # started (not run here serially)
                 thread.join()
             self.timings.update(outcome["seconds"])
-            if "error" in outcome and (only is None or outcome["failed"] in only):
-                raise outcome.pop("error")
             for stage, seconds in outcome["seconds"].items():
                 log.debug("%s: %.1f ms (in a worker thread)", stage, seconds * 1000)
-            return tuple(outcome["results"])
+            failure = (outcome["failed"], outcome["error"]) if "error" in outcome else None
+            return outcome["results"], failure
 
         return finish
+
+    def run_announced(self, name: str, function: Callable, *args, **kwargs):
+        """Run and time a stage already reported with :meth:`announce`."""
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        self.timings[name] = time.perf_counter() - start
+        log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
+        return result
 
     def announce(self, name: str, weight: float) -> None:
         """Report a stage that :meth:`start` runs in its worker, where it would have run."""
@@ -296,9 +303,11 @@ def _evaluate_mesh(mesh, case: Case, parameters: PlanParameters, timer: _StageTi
 
     label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
     # Volumetry and the margin map need only the mesh, the labelmap and the tumours: they run
-    # in a worker thread while the clip, the margins and the vessel contacts run here
-    # (SimpleITK, scipy and numpy release the GIL; VTK's calls hold it, so no two of them
-    # run at once). Every stage only reads the shared mesh and the case's surfaces.
+    # in a worker thread while the clip and the vessel contacts (the liver and the vessels)
+    # run here; the margins (the tumours again) follow once the worker is done. So no VTK
+    # object but the resection mesh, which every stage only reads, is used by both threads
+    # at once, even with a VTK whose calls release the GIL (this one's hold it). SimpleITK,
+    # scipy and numpy release it: the two threads then share the cores.
     threshold = parameters.margin_threshold_mm
     map_options = {
         "threshold_mm": threshold, "exact_below_mm": threshold,
@@ -308,19 +317,35 @@ def _evaluate_mesh(mesh, case: Case, parameters: PlanParameters, timer: _StageTi
         ("volumetry", 0.2, volumetry_stage.resection_volumes, (label, mesh), {"tumours": case.tumours}),
         ("margin map", 0.02, margin_stage.margin_map, (mesh, case.tumours), map_options),
     ])
+    errors: dict[str, BaseException] = {}
     try:
         # Margins and vessel contacts both measure the part of the surface inside the liver.
         inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
-        margins = timer.run(
-            "margins", 0.07, margin_stage.safety_margins, inside, case.tumours, threshold_mm=threshold
-        )
-        timer.announce("margin map", 0.02)
-        contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
-    except BaseException:
-        # In a serial run volumetry comes first: its error would have come out instead.
-        worker_done(only=("volumetry",))
-        raise
-    volumetry, mesh = worker_done()
+    except BaseException as error:
+        errors["clip to liver"] = error
+    # Progress in the serial order: margins and the map come before the contacts.
+    timer.announce("margins", 0.07)
+    timer.announce("margin map", 0.02)
+    if not errors:
+        try:
+            contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
+        except BaseException as error:
+            errors["vessel contacts"] = error
+    results, failure = worker_done()
+    if failure is not None:
+        errors[failure[0]] = failure[1]
+    if "volumetry" not in errors and "clip to liver" not in errors:
+        try:
+            margins = timer.run_announced(
+                "margins", margin_stage.safety_margins, inside, case.tumours, threshold_mm=threshold
+            )
+        except BaseException as error:
+            errors["margins"] = error
+    # The error a serial run would have raised: that of the first stage that failed.
+    for stage in ("volumetry", "clip to liver", "margins", "margin map", "vessel contacts"):
+        if stage in errors:
+            raise errors[stage]
+    volumetry, mesh = results
     timer.done()
     return {
         "surface_mesh": mesh,
