@@ -30,6 +30,7 @@ __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
 #: case or two: what does not change while a surgeon edits a plan).
 CLOSED_SURFACE_CACHE_SIZE = 16
 _closed_surfaces: OrderedDict = OrderedDict()
+_closed_surfaces_lock = threading.Lock()  # the evaluation's two threads both look up
 # Cached VTK objects go before the interpreter tears VTK down (their order there is undefined).
 atexit.register(_closed_surfaces.clear)
 
@@ -179,15 +180,17 @@ def closed_surface(polydata, what: str) -> ClosedSurface:
     if not isinstance(polydata, vtk.vtkPolyData):
         return ClosedSurface(polydata, what)  # raises the usual InputError
     key = (id(polydata), polydata.GetMTime())
-    entry = _closed_surfaces.get(key)
-    if entry is not None and entry[0] is polydata:
-        _closed_surfaces.move_to_end(key)
-        return entry[1]
+    with _closed_surfaces_lock:
+        entry = _closed_surfaces.get(key)
+        if entry is not None and entry[0] is polydata:
+            _closed_surfaces.move_to_end(key)
+            return entry[1]
     solid = ClosedSurface(polydata, what)
-    # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
-    _closed_surfaces[key] = (polydata, solid)
-    while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
-        _closed_surfaces.popitem(last=False)
+    with _closed_surfaces_lock:
+        # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
+        _closed_surfaces[key] = (polydata, solid)
+        while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
+            _closed_surfaces.popitem(last=False)
     return solid
 
 
