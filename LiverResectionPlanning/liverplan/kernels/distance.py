@@ -12,6 +12,7 @@ them for many points at once, querying few of them.
 from __future__ import annotations
 
 import atexit
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -22,6 +23,7 @@ from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkFiltersCore import vtkClipPolyData, vtkImplicitPolyDataDistance, vtkTriangleFilter
 
 from ..errors import InputError
+from .distance_grid import BoundGrid, nearest_vertices_lower, vertex_corner_bounds
 from .geometry import as_points, clean_triangulate, points_of, triangles_of
 
 __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
@@ -30,6 +32,7 @@ __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
 #: case or two: what does not change while a surgeon edits a plan).
 CLOSED_SURFACE_CACHE_SIZE = 16
 _closed_surfaces: OrderedDict = OrderedDict()
+_closed_surfaces_lock = threading.Lock()  # the evaluation's two threads both look up
 # Cached VTK objects go before the interpreter tears VTK down (their order there is undefined).
 atexit.register(_closed_surfaces.clear)
 
@@ -108,6 +111,8 @@ class ClosedSurface:
         self.polydata, self.points, self.triangles, self.edges = _closed_mesh(polydata, what)
         self.tree = cKDTree(self.points)
         self.corner_bound = _corner_bound(self.points, self.triangles)
+        # The corner bound of each vertex's own triangles, and 0 for the tree's "no vertex".
+        self.vertex_slack = np.append(vertex_corner_bounds(self.points, self.triangles), 0.0)
         self.low, self.high = self.points.min(axis=0), self.points.max(axis=0)
         self.distance = _implicit_distance(self.polydata)
         corners = self.points[self.triangles]
@@ -115,6 +120,18 @@ class ClosedSurface:
         self.triangle_radius = float(np.linalg.norm(corners - self.triangle_centroids[:, None], axis=2).max())
         edge_vectors = self.points[self.edges[:, 1]] - self.points[self.edges[:, 0]]
         self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
+        self._grid: BoundGrid | None = None
+        self._grid_lock = threading.Lock()
+
+    @property
+    def grid(self) -> BoundGrid:
+        """The surface's :class:`~liverplan.kernels.distance_grid.BoundGrid` (proven lower
+        bounds and signs at grid nodes), built on first use (0.1-0.3 s on liver-case-a's
+        surfaces, docs/performance.md) and kept with the surface."""
+        with self._grid_lock:  # stages running in parallel may ask for it at once
+            if self._grid is None:
+                self._grid = BoundGrid(self.points, self.triangles, lambda p: exact_signed(self.distance, p))
+            return self._grid
 
     def box_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
@@ -125,18 +142,24 @@ class ClosedSurface:
         """Lower and upper bounds of the unsigned distance of points to the surface.
 
         With ``beyond``, points provably farther than it get both bounds equal to it (the
-        KD-tree search then stops early: far queries are the slow ones).
+        KD-tree search then stops early: far queries are the slow ones). The lower bound is
+        ``d_v - h``; :meth:`local_lower` is tighter and dearer.
         """
-        # Threads pay off only for large queries.
-        workers = -1 if len(points) > 20000 else 1
+        # One thread: the caller's other stages run beside it (pipeline._evaluate).
         if np.isfinite(beyond):
-            upper, _ = self.tree.query(points, workers=workers, distance_upper_bound=beyond + self.corner_bound)
+            upper, _ = self.tree.query(points, distance_upper_bound=beyond + self.corner_bound)
             far = ~np.isfinite(upper)
             lower = upper - self.corner_bound
             lower[far] = upper[far] = beyond
             return lower, upper
-        upper, _ = self.tree.query(points, workers=workers)
+        upper, _ = self.tree.query(points)
         return upper - self.corner_bound, upper
+
+    def local_lower(self, points: np.ndarray, *, beyond: float = np.inf) -> np.ndarray:
+        """Lower bounds of the unsigned distance from the nearest vertices' own triangles
+        (:func:`~liverplan.kernels.distance_grid.nearest_vertices_lower`): never below
+        ``d_v - h`` but where capped at ``beyond``; tighter and dearer than :meth:`bounds`."""
+        return nearest_vertices_lower(self.tree, self.vertex_slack, self.corner_bound, points, beyond=beyond)
 
     def in_box(self, points: np.ndarray) -> np.ndarray:
         return np.all((points >= self.low) & (points <= self.high), axis=1)
@@ -159,15 +182,17 @@ def closed_surface(polydata, what: str) -> ClosedSurface:
     if not isinstance(polydata, vtkPolyData):
         return ClosedSurface(polydata, what)  # raises the usual InputError
     key = (id(polydata), polydata.GetMTime())
-    entry = _closed_surfaces.get(key)
-    if entry is not None and entry[0] is polydata:
-        _closed_surfaces.move_to_end(key)
-        return entry[1]
+    with _closed_surfaces_lock:
+        entry = _closed_surfaces.get(key)
+        if entry is not None and entry[0] is polydata:
+            _closed_surfaces.move_to_end(key)
+            return entry[1]
     solid = ClosedSurface(polydata, what)
-    # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
-    _closed_surfaces[key] = (polydata, solid)
-    while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
-        _closed_surfaces.popitem(last=False)
+    with _closed_surfaces_lock:
+        # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
+        _closed_surfaces[key] = (polydata, solid)
+        while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
+            _closed_surfaces.popitem(last=False)
     return solid
 
 
@@ -259,9 +284,10 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, upper: boo
     ``needed`` (mm, one value or one per point).
 
     Most points of a resection surface are far from the liver's boundary, a vessel or a
-    tumour, and a KD-tree query per point was most of a re-evaluation's cost. So one
-    point per cell of a coarse grid (``CELL_LEVELS_MM``, coarse to fine) is queried
-    first, and ``d(p) >= d(r) - |p - r|`` (distances are 1-Lipschitz) from its cell's
+    tumour, and a KD-tree query per point was most of a re-evaluation's cost. So the
+    surface's bound grid (:attr:`ClosedSurface.grid`, one gather) rules out first every
+    point it proves farther than it needs; of the others, one point per cell of a coarse
+    grid (``CELL_LEVELS_MM``, coarse to fine) is queried and ``d(p) >= d(r) - |p - r|`` (distances are 1-Lipschitz) from its cell's
     representative ``r`` rules out the others of its cell that are provably farther than
     they need; only the points left are queried themselves.
 
@@ -274,9 +300,9 @@ def lower_bounds(solid: ClosedSurface, points: np.ndarray, needed, *, upper: boo
     """
     count = len(points)
     needed = np.broadcast_to(np.asarray(needed, dtype=np.float64), (count,))
-    lower = np.zeros(count)
+    lower = solid.grid.lower(points) if count else np.zeros(0)
     highest = np.full(count, np.inf)
-    active = np.arange(count)
+    active = np.flatnonzero(lower <= needed)
     for size in CELL_LEVELS_MM:
         if len(active) < 4096:
             break
@@ -356,32 +382,54 @@ def _propagate_signs(solid, points, triangles, values, known, lower) -> np.ndarr
     Every edge with an end that is not known cannot cross the surface (that end's lower
     bound exceeds the edge's length), so each connected set of such vertices has one
     sign: that of a known neighbour, else of one exact evaluation. Vertices outside the
-    surface's box are outside. ``values`` holds the exact values where known and the
-    magnitude's lower bound elsewhere; it is returned signed.
+    surface's box are outside; the bound grid (:attr:`ClosedSurface.grid`) proves the
+    sign of most others at once, and only the rest go through the mesh's edges.
+    ``values`` holds the exact values where known and the magnitude's lower bound
+    elsewhere; it is returned signed.
     """
     far = ~known & solid.in_box(points)
+    if not far.any():
+        return values
+    far_index = np.flatnonzero(far)
+    _, proven = solid.grid.lower_and_sign(points[far_index])
+    signed = far_index[proven != 0]
+    values[signed] *= proven[proven != 0]
+    known = known.copy()
+    known[signed] = True  # their sign is known, which is all the neighbours need
+    far[signed] = False
     if not far.any():
         return values
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    far_edges = edges[far[edges[:, 0]] & far[edges[:, 1]]]
-    n = len(points)
-    graph = coo_matrix((np.ones(len(far_edges)), (far_edges[:, 0], far_edges[:, 1])), shape=(n, n))
-    _, component = connected_components(graph, directed=False)
+    # The edges (first ends, second ends: the rows of the three sides, side by side) and
+    # which of their ends are far; only edges touching a far vertex matter, and the graph
+    # is over the far vertices alone (numbered 0..m-1).
+    columns = [np.ascontiguousarray(triangles[:, k]) for k in range(3)]
+    first_end, second_end = np.concatenate(columns), np.concatenate(columns[1:] + columns[:1])
+    far_first, far_second = far[first_end], far[second_end]
+    far_index = np.flatnonzero(far)
+    number = np.full(len(points), -1, np.int64)
+    number[far_index] = np.arange(len(far_index))
+    both = far_first & far_second
+    graph = coo_matrix(
+        (np.ones(int(both.sum())), (number[first_end[both]], number[second_end[both]])),
+        shape=(len(far_index), len(far_index)),
+    )
+    _, compact = connected_components(graph, directed=False)
+    component = np.full(len(points), -1, np.int64)
+    component[far_index] = compact
     # The sign of each far component: from a known neighbour, else one exact evaluation.
-    sign = np.zeros(n)  # by component label
-    mixed = edges[far[edges[:, 0]] != far[edges[:, 1]]]
-    far_first = far[mixed[:, 0]]
-    far_end = np.where(far_first, mixed[:, 0], mixed[:, 1])
-    near_end = np.where(far_first, mixed[:, 1], mixed[:, 0])
+    sign = np.zeros(len(far_index))  # by component label
+    mixed = far_first != far_second
+    far_first = far_first[mixed]
+    far_end = np.where(far_first, first_end[mixed], second_end[mixed])
+    near_end = np.where(far_first, second_end[mixed], first_end[mixed])
     keep = known[near_end]
     labels, first = np.unique(component[far_end[keep]], return_index=True)
     neighbour_sign = np.sign(values[near_end[keep][first]])
     sign[labels] = np.where(neighbour_sign == 0, 1.0, neighbour_sign)
-    far_index = np.flatnonzero(far)
-    components = component[far_index]
+    components = compact
     missing, first_vertex = np.unique(components, return_index=True)
     unsigned = sign[missing] == 0
     if unsigned.any():

@@ -139,6 +139,11 @@ class PlanParameters:
             raise InputError(f"parameters: {exc}") from None
 
 
+#: Run volumetry in a worker thread beside the distance stages (False: one after the other,
+#: the same numbers; the tests compare both).
+PARALLEL_STAGES = True
+
+
 class _StageTimer:
     """Times stages and reports progress; fractions are spread over the stages."""
 
@@ -156,6 +161,67 @@ class _StageTimer:
         self.fraction = min(1.0, self.fraction + weight)
         log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
         return result
+
+    def start(self, stages) -> Callable[[], tuple]:
+        """Run ``stages`` one after the other in a worker thread while the caller goes on.
+
+        ``stages`` is a list of ``(name, weight, function, args, kwargs)``. The first is
+        reported now; the caller reports the others with :meth:`announce` where they
+        would have run (progress stays on the calling thread, which Slicer's callback
+        needs, and in the order of a serial run). Returns ``finish()``, which joins the
+        thread and returns ``(results, failure)``: the results of the stages that ran, and
+        ``(stage name, exception)`` of the one that failed (the worker stops there) or
+        None. Call it on every path: no thread outlives the evaluation.
+        """
+        import threading
+
+        name, weight = stages[0][:2]
+        if self.progress is not None:
+            self.progress(self.fraction, name)
+        self.timings[name] = 0.0  # keeps the stages' order in the timings
+        self.fraction = min(1.0, self.fraction + weight)
+        outcome: dict[str, Any] = {"results": [], "seconds": {}}
+
+        def work() -> None:
+            try:
+                for stage, _, function, args, kwargs in stages:
+                    begin = time.perf_counter()
+                    outcome["results"].append(function(*args, **kwargs))
+                    outcome["seconds"][stage] = time.perf_counter() - begin
+            except BaseException as error:  # handed to the caller by finish()
+                outcome["error"], outcome["failed"] = error, stage
+
+        thread = threading.Thread(target=work, name=f"liverplan {name}", daemon=True)
+        if PARALLEL_STAGES:
+            thread.start()
+        else:
+            work()
+
+        def finish() -> tuple[list, tuple[str, BaseException] | None]:
+            if thread.ident is not None:  # started (not run here serially)
+                thread.join()
+            self.timings.update(outcome["seconds"])
+            for stage, seconds in outcome["seconds"].items():
+                log.debug("%s: %.1f ms (in a worker thread)", stage, seconds * 1000)
+            failure = (outcome["failed"], outcome["error"]) if "error" in outcome else None
+            return outcome["results"], failure
+
+        return finish
+
+    def run_announced(self, name: str, function: Callable, *args, **kwargs):
+        """Run and time a stage already reported with :meth:`announce`."""
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        self.timings[name] = time.perf_counter() - start
+        log.debug("%s: %.1f ms", name, self.timings[name] * 1000)
+        return result
+
+    def announce(self, name: str, weight: float) -> None:
+        """Report a stage that :meth:`start` runs in its worker, where it would have run."""
+        if self.progress is not None:
+            self.progress(self.fraction, name)
+        self.timings.setdefault(name, 0.0)
+        self.fraction = min(1.0, self.fraction + weight)
 
     def done(self) -> None:
         if self.progress is not None:
@@ -221,24 +287,65 @@ def _evaluate(
     surface, case: Case, parameters: PlanParameters, timer: _StageTimer, sphere=None, pole=None, contour=None
 ) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
+    from ..kernels.bspline import single_threaded_blas
+
+    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
+    # Two threads already keep both cores busy: BLAS threads (the margins' area sums) only
+    # wait for a core and spin (a third of the margins' CPU time on liver-case-a).
+    with single_threaded_blas():
+        return _evaluate_mesh(mesh, case, parameters, timer)
+
+
+def _evaluate_mesh(mesh, case: Case, parameters: PlanParameters, timer: _StageTimer) -> dict[str, Any]:
     from ..stages import labelmaps
     from ..stages import margins as margin_stage
     from ..stages import volumetry as volumetry_stage
 
-    mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     label = timer.run("labelmap", 0.1, labelmaps.case_labelmap, case, parameters.spacing_mm)
-    volumetry = timer.run("volumetry", 0.2, volumetry_stage.resection_volumes, label, mesh, tumours=case.tumours)
-    # Margins and vessel contacts both measure the part of the surface inside the liver.
-    inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
-    margins = timer.run(
-        "margins", 0.07, margin_stage.safety_margins, inside, case.tumours, threshold_mm=parameters.margin_threshold_mm
-    )
-    mesh = timer.run(
-        "margin map", 0.02, margin_stage.margin_map, mesh, case.tumours, threshold_mm=parameters.margin_threshold_mm,
-        exact_within_mm=parameters.margin_threshold_mm + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
-        exact_below_mm=parameters.margin_threshold_mm,
-    )
-    contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
+    # Volumetry and the margin map need only the mesh, the labelmap and the tumours: they run
+    # in a worker thread while the clip and the vessel contacts (the liver and the vessels)
+    # run here; the margins (the tumours again) follow once the worker is done. So no VTK
+    # object but the resection mesh, which every stage only reads, is used by both threads
+    # at once, even with a VTK whose calls release the GIL (this one's hold it). SimpleITK,
+    # scipy and numpy release it: the two threads then share the cores.
+    threshold = parameters.margin_threshold_mm
+    map_options = {
+        "threshold_mm": threshold, "exact_below_mm": threshold,
+        "exact_within_mm": threshold + margin_stage.MAP_EXACT_BEYOND_THRESHOLD_MM,
+    }
+    worker_done = timer.start([
+        ("volumetry", 0.2, volumetry_stage.resection_volumes, (label, mesh), {"tumours": case.tumours}),
+        ("margin map", 0.02, margin_stage.margin_map, (mesh, case.tumours), map_options),
+    ])
+    errors: dict[str, BaseException] = {}
+    try:
+        # Margins and vessel contacts both measure the part of the surface inside the liver.
+        inside = timer.run("clip to liver", 0.03, margin_stage.in_liver_part, mesh, case.liver)
+    except BaseException as error:
+        errors["clip to liver"] = error
+    # Progress in the serial order: margins and the map come before the contacts.
+    timer.announce("margins", 0.07)
+    timer.announce("margin map", 0.02)
+    if not errors:
+        try:
+            contacts = timer.run("vessel contacts", 0.03, margin_stage.vessel_contacts, inside, case.vessels)
+        except BaseException as error:
+            errors["vessel contacts"] = error
+    results, failure = worker_done()
+    if failure is not None:
+        errors[failure[0]] = failure[1]
+    if "volumetry" not in errors and "clip to liver" not in errors:
+        try:
+            margins = timer.run_announced(
+                "margins", margin_stage.safety_margins, inside, case.tumours, threshold_mm=threshold
+            )
+        except BaseException as error:
+            errors["margins"] = error
+    # The error a serial run would have raised: that of the first stage that failed.
+    for stage in ("volumetry", "clip to liver", "margins", "margin map", "vessel contacts"):
+        if stage in errors:
+            raise errors[stage]
+    volumetry, mesh = results
     timer.done()
     return {
         "surface_mesh": mesh,

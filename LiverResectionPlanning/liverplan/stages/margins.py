@@ -250,11 +250,25 @@ def _margin(number, points, triangles, areas, longest, solid: ClosedSurface, thr
     # both the threshold and an upper bound of the minimum cannot matter, so the rest of
     # the work is on the few points near the tumour.
     box_distance = solid.box_distance(points)
-    nearest = int(np.argmin(box_distance))
-    cutoff = max(threshold_mm, float(solid.bounds(points[nearest : nearest + 1])[1][0]))
+    # The grid's bound is at least the box distance; the nearest vertex distances of the
+    # points nearest by either bound an upper bound of the minimum.
+    grid_lower = solid.grid.lower(points)
+    probes = np.unique([int(np.argmin(box_distance)), int(np.argmin(grid_lower))])
+    cutoff = max(threshold_mm, float(solid.bounds(points[probes])[1].min()))
     near = np.flatnonzero(box_distance <= cutoff)
     near_points = points[near]
-    lower, upper = solid.bounds(near_points)
+    # Nothing farther than the cutoff can be the minimum or below the threshold: the bound
+    # grid rules most points out at once, and the KD-tree search of the others stops just
+    # above it (a full-range query of every point was most of this stage's time).
+    beyond = cutoff * (1 + 1e-9) + 1e-9
+    lower, upper = grid_lower[near], np.full(len(near), np.inf)
+    close = np.flatnonzero(lower <= beyond)
+    bound, upper[close] = solid.bounds(near_points[close], beyond=beyond)
+    lower[close] = np.maximum(lower[close], bound)
+    # Those the bounds leave in doubt (a candidate for the minimum, or on both sides of the
+    # threshold) take the tighter bound of their nearest vertices' own triangles.
+    doubt = close[(lower[close] <= upper.min()) | ((lower[close] < threshold_mm) & (upper[close] >= threshold_mm))]
+    lower[doubt] = np.maximum(lower[doubt], solid.local_lower(near_points[doubt], beyond=beyond))
     lower = np.maximum(lower, box_distance[near])
     boxed = np.flatnonzero(box_distance[near] == 0)
     signed = np.full(len(near), np.nan)
@@ -376,7 +390,8 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
     """Distances to the nearest tumour for :func:`margin_map` with ``exact_below_mm``.
 
     Per tumour, bounds ``lower <= d <= upper`` (the vertex bounds where the distance may
-    be within ``reach``; exact in the tumour's box, where the sign is in doubt); the
+    be within ``reach``; exact in the tumour's box where the bound grid does not prove
+    the point outside, as the sign is in doubt there); the
     nearest tumour's distance lies in ``[min lower, min upper]``. A vertex whose
     interval starts at ``below`` or more and lies in one risk class (``steps``: 0,
     threshold, threshold + uncertainty) keeps the interval's middle; the others are
@@ -389,13 +404,20 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
         lower, uppers[k] = lower_bounds(solid, points, reach, upper=True)
         lower = np.maximum(lower, solid.box_distance(points))
         boxed = np.flatnonzero(solid.in_box(points))
+        boxed = boxed[solid.grid.lower_and_sign(points[boxed])[1] <= 0]
         lower[boxed] = uppers[k, boxed] = exact_signed(solid.distance, points[boxed])
         known[k, boxed] = True
         lowers[k] = lower
     low, high = lowers.min(axis=0), uppers.min(axis=0)
-    classes = np.searchsorted(steps, low, side="right"), np.searchsorted(steps, high, side="right")
+    undecided = _undecided(low, high, below, steps)
+    # The points left in doubt take the tighter bounds of their nearest vertices' own
+    # triangles before any exact evaluation.
+    for k, solid in enumerate(solids):
+        doubt = undecided[~known[k, undecided] & (lowers[k, undecided] <= high[undecided])]
+        lowers[k, doubt] = np.maximum(lowers[k, doubt], solid.local_lower(points[doubt], beyond=reach))
+    low = lowers.min(axis=0)
     distance = np.where(np.isfinite(high), 0.5 * (low + high), low)
-    undecided = np.flatnonzero((low < below) | (classes[0] != classes[1]))
+    undecided = _undecided(low, high, below, steps)
     for k, solid in enumerate(solids):
         # Only a tumour whose lower bound is within the nearest's upper bound can be the nearest.
         wanted = undecided[~known[k, undecided] & (lowers[k, undecided] <= high[undecided])]
@@ -403,6 +425,12 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
         known[k, wanted] = True
     distance[undecided] = lowers[:, undecided].min(axis=0)
     return distance
+
+
+def _undecided(low, high, below: float, steps: np.ndarray) -> np.ndarray:
+    """Points whose interval ``[low, high]`` starts below ``below`` or spans two classes."""
+    classes = np.searchsorted(steps, low, side="right"), np.searchsorted(steps, high, side="right")
+    return np.flatnonzero((low < below) | (classes[0] != classes[1]))
 
 
 def risk_colours(*, threshold_mm: float = 10.0, uncertainty_mm: float = 5.0) -> vtkColorTransferFunction:
