@@ -12,6 +12,8 @@ from liverplan import phantom, plan_resection
 from liverplan.errors import ResectionLeakError
 from liverplan.planning import pipeline
 
+from .test_distance import _numbers as distance_numbers
+
 
 @pytest.fixture(scope="module")
 def case():
@@ -26,17 +28,8 @@ def edited(case):
 
 
 def _numbers(plan):
-    from vtk.util import numpy_support
-
-    data = plan.surface_mesh.GetPointData()
-    return (
-        plan.volumes,
-        [tuple(np.atleast_1d(getattr(m, f)).tolist() for f in m.__dataclass_fields__) for m in plan.margins],
-        [tuple(np.atleast_1d(getattr(c, f)).tolist() for f in c.__dataclass_fields__) for c in plan.vessel_contacts],
-        numpy_support.vtk_to_numpy(data.GetArray("DistanceToTumour_mm")).tolist(),
-        numpy_support.vtk_to_numpy(data.GetArray("MarginRisk")).tolist(),
-        tuple(plan.evaluation_warnings),
-    )
+    """Every number of an evaluation (test_distance's) and its warnings."""
+    return distance_numbers(plan), tuple(plan.evaluation_warnings)
 
 
 def _evaluate(edited, case, monkeypatch, parallel: bool):
