@@ -14,6 +14,7 @@ from __future__ import annotations
 import atexit
 import threading
 from collections import OrderedDict
+from contextlib import contextmanager
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -23,7 +24,7 @@ from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkFiltersCore import vtkClipPolyData, vtkImplicitPolyDataDistance, vtkTriangleFilter
 
 from ..errors import InputError
-from .distance_grid import BoundGrid, nearest_vertices_lower, vertex_corner_bounds
+from .distance_grid import BoundGrid, BoxBounds, nearest_vertices_lower, vertex_corner_bounds
 from .geometry import as_points, clean_triangulate, points_of, triangles_of
 
 __all__ = ["ClosedSurface", "closed_surface", "signed_distances", "clip_inside"]
@@ -104,6 +105,27 @@ def _corner_bound(points: np.ndarray, triangles: np.ndarray) -> float:
     return float(np.max(np.minimum(circumradius, np.maximum(np.maximum(ab, bc), ca)))) * (1 + 1e-9)
 
 
+#: The evaluation of a surface from which its bound grid is built and used (ClosedSurface.grid).
+GRID_FROM_EVALUATION = 2
+_evaluations = [0]  # evaluations begun so far
+_evaluation = [None]  # the one running (None: none)
+
+
+@contextmanager
+def evaluating():
+    """One evaluation of a plan (a context manager, or a decorator of the function that
+    evaluates): the surfaces it looks up (:func:`closed_surface`) count it, and those
+    evaluated a second time build their bound grids (:attr:`ClosedSurface.grid`).
+    Look-ups outside an evaluation (a proposal's screening, the report) do not count."""
+    with _closed_surfaces_lock:
+        _evaluations[0] += 1
+        _evaluation[0] = _evaluations[0]
+    try:
+        yield
+    finally:
+        _evaluation[0] = None
+
+
 class ClosedSurface:
     """A closed mesh with the structures the bounds need."""
 
@@ -122,21 +144,39 @@ class ClosedSurface:
         self.longest_edge = float(np.linalg.norm(edge_vectors, axis=1).max())
         self._grid: BoundGrid | None = None
         self._grid_lock = threading.Lock()
+        self._box = BoxBounds(self.low, self.high)
+        #: Evaluations (:func:`begin_evaluation`) that looked this surface up, and the last.
+        self.evaluations, self._last_evaluation = 0, None
 
     @property
-    def grid(self) -> BoundGrid:
+    def grid(self) -> BoundGrid | BoxBounds:
         """The surface's :class:`~liverplan.kernels.distance_grid.BoundGrid` (proven lower
-        bounds and signs at grid nodes), built on first use (0.1-0.3 s on liver-case-a's
-        surfaces, docs/performance.md) and kept with the surface."""
+        bounds and signs at grid nodes) once the surface is evaluated again (its second
+        evaluation: a drag's), else what its box proves (:class:`BoxBounds`).
+
+        The grid costs 0.1-0.6 s per surface of liver-case-a (docs/performance.md), more
+        than it saves in one evaluation: a plan made once (the command line) never builds
+        it, re-evaluations build it once and keep it with the surface. Both give proven
+        bounds and signs, so the results are the same either way.
+        """
+        if self._grid is None and self.evaluations < GRID_FROM_EVALUATION:
+            return self._box
+        return self.bound_grid()
+
+    def bound_grid(self) -> BoundGrid:
+        """The surface's bound grid, built now if it is not yet."""
         with self._grid_lock:  # stages running in parallel may ask for it at once
             if self._grid is None:
                 self._grid = BoundGrid(self.points, self.triangles, lambda p: exact_signed(self.distance, p))
             return self._grid
 
+    def note_evaluation(self, evaluation: int | None) -> None:
+        if evaluation is not None and evaluation != self._last_evaluation:
+            self.evaluations, self._last_evaluation = self.evaluations + 1, evaluation
+
     def box_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance of points to the mesh's bounding box (0 inside): a lower bound."""
-        outside = np.maximum(np.maximum(self.low - points, points - self.high), 0.0)
-        return np.sqrt(np.einsum("ij,ij->i", outside, outside))
+        return self._box.lower(points)
 
     def bounds(self, points: np.ndarray, *, beyond: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of the unsigned distance of points to the surface.
@@ -186,9 +226,11 @@ def closed_surface(polydata, what: str) -> ClosedSurface:
         entry = _closed_surfaces.get(key)
         if entry is not None and entry[0] is polydata:
             _closed_surfaces.move_to_end(key)
+            entry[1].note_evaluation(_evaluation[0])
             return entry[1]
     solid = ClosedSurface(polydata, what)
     with _closed_surfaces_lock:
+        solid.note_evaluation(_evaluation[0])
         # The entry holds the mesh, so its id cannot be reused by another object meanwhile.
         _closed_surfaces[key] = (polydata, solid)
         while len(_closed_surfaces) > CLOSED_SURFACE_CACHE_SIZE:
@@ -498,36 +540,6 @@ def clip_by_values(surface: vtkPolyData, values: np.ndarray) -> vtkPolyData:
     output.ShallowCopy(triangulate.GetOutput())
     output.GetPointData().RemoveArray("_clip_values")
     return output
-
-
-def segments_cross_triangles(start, end, a, b, c) -> np.ndarray:
-    """Row-wise closed segment-triangle intersection (Moller & Trumbore 1997), inclusive
-    with a relative slack of 1e-9; coplanar pairs count as not crossing."""
-    direction = end - start
-    edge1, edge2 = b - a, c - a
-    p = np.cross(direction, edge2)
-    det = np.einsum("ij,ij->i", edge1, p)
-    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1) * np.linalg.norm(direction, axis=1)
-    ok = np.abs(det) > 1e-12 * scale
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = start - a
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, edge1)
-    v = np.einsum("ij,ij->i", direction, q) * inv
-    t = np.einsum("ij,ij->i", edge2, q) * inv
-    slack = 1e-9
-    return ok & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t >= -slack) & (t <= 1 + slack)
-
-
-def pairs_within(query: np.ndarray, radius: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (query i, target j) with |query_i - target_j| <= radius_i."""
-    if len(query) == 0 or len(targets) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    found = cKDTree(targets).query_ball_point(query, radius)
-    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
-    if counts.sum() == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.repeat(np.arange(len(query)), counts), np.concatenate([f for f in found if f]).astype(np.int64)
 
 
 def _edge_keys(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:

@@ -501,3 +501,35 @@ def grid_around(
     image.SetSpacing(tuple(spacing))
     image.SetOrigin(tuple(low))
     return image
+
+
+def segments_cross_triangles(start, end, a, b, c) -> np.ndarray:
+    """Row-wise closed segment-triangle intersection (Moller & Trumbore 1997), inclusive
+    with a relative slack of 1e-9; coplanar pairs count as not crossing."""
+    direction = end - start
+    edge1, edge2 = b - a, c - a
+    p = np.cross(direction, edge2)
+    det = np.einsum("ij,ij->i", edge1, p)
+    scale = np.linalg.norm(edge1, axis=1) * np.linalg.norm(edge2, axis=1) * np.linalg.norm(direction, axis=1)
+    ok = np.abs(det) > 1e-12 * scale
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = start - a
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, edge1)
+    v = np.einsum("ij,ij->i", direction, q) * inv
+    t = np.einsum("ij,ij->i", edge2, q) * inv
+    slack = 1e-9
+    return ok & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t >= -slack) & (t <= 1 + slack)
+
+
+def pairs_within(query: np.ndarray, radius: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (query i, target j) with |query_i - target_j| <= radius_i."""
+    if len(query) == 0 or len(targets) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    from scipy.spatial import cKDTree
+
+    found = cKDTree(targets).query_ball_point(query, radius)
+    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    if counts.sum() == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.repeat(np.arange(len(query)), counts), np.concatenate([f for f in found if f]).astype(np.int64)

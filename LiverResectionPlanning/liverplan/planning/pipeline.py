@@ -288,11 +288,12 @@ def _evaluate(
 ) -> dict[str, Any]:
     """Mesh, volumetry, margins and vessel contacts of a surface (no re-fitting)."""
     from ..kernels.bspline import single_threaded_blas
+    from ..kernels.distance import evaluating
 
     mesh = timer.run("mesh", 0.05, _surface_mesh, surface, parameters, sphere, pole, contour)
     # Two threads already keep both cores busy: BLAS threads (the margins' area sums) only
     # wait for a core and spin (a third of the margins' CPU time on liver-case-a).
-    with single_threaded_blas():
+    with single_threaded_blas(), evaluating():
         return _evaluate_mesh(mesh, case, parameters, timer)
 
 

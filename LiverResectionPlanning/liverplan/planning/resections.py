@@ -291,6 +291,13 @@ def evaluate_resections(resections, meshes, case, label, parameters, timer) -> d
     ``vessel_contacts``, ``evaluation_warnings``, ``resection_results``, ``findings``,
     ``tumour_resections``, ``meshes`` (with the margin map).
     """
+    from ..kernels.distance import evaluating
+
+    with evaluating():
+        return _evaluate_resections(resections, meshes, case, label, parameters, timer)
+
+
+def _evaluate_resections(resections, meshes, case, label, parameters, timer) -> dict[str, Any]:
     from ..stages import margins as margin_stage
     from ..stages.multivolumetry import multi_resection_volumes
 

@@ -33,8 +33,6 @@ from ..kernels.distance import (
     exact_signed,
     lower_bounds,
     mesh_list,
-    pairs_within,
-    segments_cross_triangles,
     signed_distances,
     signed_near,
     triangle_areas,
@@ -42,7 +40,13 @@ from ..kernels.distance import (
     unique_edges,
     vertex_bands,
 )
-from ..kernels.geometry import points_of, polydata_from_arrays, triangles_of
+from ..kernels.geometry import (
+    pairs_within,
+    points_of,
+    polydata_from_arrays,
+    segments_cross_triangles,
+    triangles_of,
+)
 
 __all__ = [
     "Margin",
@@ -398,6 +402,12 @@ def _bounded_map(points: np.ndarray, solids, *, reach: float, below: float, step
     evaluated exactly, for each tumour that can be the nearest.
     """
     count = len(points)
+    # The values that are not exact are the middles of the bounds, so they depend on the
+    # bounds: always from the bound grids, also in a plan's first evaluation (which would
+    # otherwise take the box's, ClosedSurface.grid), so that every evaluation of a surface
+    # gives the same map.
+    for solid in solids:
+        solid.bound_grid()
     lowers, uppers = np.empty((len(solids), count)), np.full((len(solids), count), np.inf)
     known = np.zeros((len(solids), count), bool)
     for k, solid in enumerate(solids):
