@@ -111,7 +111,9 @@ def scaled_livers(liver: vtk.vtkPolyData) -> list[vtk.vtkPolyData]:
 def interleaved(today, baseline, repeat: int) -> tuple[list[float], list[float], list[dict], list[dict]]:
     """Wall times (ms) of ``today()`` and ``baseline()`` called in turn ``repeat`` times after
     one warm-up each (the machine's load then weighs on both alike), and their stage timings."""
-    today(), baseline()  # warm-up: builds the case's structures once
+    # Warm-up: builds the case's structures once (the bound grids at a surface's second
+    # evaluation, as a drag's first re-evaluation does).
+    today(), today(), baseline()
     times, before, stages_today, stages_before = [], [], [], []
     cpu.clear()
     for _ in range(repeat):
