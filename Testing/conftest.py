@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import atexit
 import os
 import sys
 from pathlib import Path
@@ -49,31 +48,35 @@ def pytest_configure(config):
         os.environ["LIVERPLAN_CACHE_DIR"] = config._liverplan_cache_dir
 
 
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Keep pytest's status for :func:`pytest_unconfigure`, which ends the process with it."""
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
+    """Remove the test run's cache folder, then end the process with pytest's status once
+    everything is reported, skipping finalisation.
+
+    At interpreter shutdown, VTK and MRML objects that Python still holds (scenes, observers,
+    locators kept by earlier tests, and the session's own references, freed as pytest's
+    main returns) are destroyed in no defined order, which can crash after every result has
+    been reported and turn a passing run into a segfault. The results are final here (the
+    summary is printed at session finish); this is the last hook pytest calls, so nothing
+    is freed before the exit. LIVERPLAN_TEST_FINALISE=1 keeps the normal shutdown (to look
+    for such a crash).
+    """
     folder = getattr(config, "_liverplan_cache_dir", None)
     if folder:
         import shutil
 
         shutil.rmtree(folder, ignore_errors=True)
         os.environ.pop("LIVERPLAN_CACHE_DIR", None)
-
-
-def pytest_sessionfinish(session, exitstatus):
-    """End the process with pytest's status once it has reported, skipping finalisation.
-
-    At interpreter shutdown, VTK and MRML objects that Python still holds (scenes, observers,
-    locators kept by earlier tests) are destroyed in no defined order, which can crash after
-    every result has been reported and turn a passing run into a segfault. The results are
-    final at this point; LIVERPLAN_TEST_FINALISE=1 keeps the normal shutdown (to look for
-    such a crash).
-    """
-    if os.environ.get("LIVERPLAN_TEST_FINALISE") == "1":
+    if os.environ.get("LIVERPLAN_TEST_FINALISE") == "1" or not _EXIT_STATUS:
         return
-    status = int(exitstatus)
-
-    def hard_exit():
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-
-    atexit.register(hard_exit)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_EXIT_STATUS[-1])
