@@ -56,7 +56,7 @@ def pytest_sessionfinish(session, exitstatus):
     _EXIT_STATUS.append(int(exitstatus))
 
 
-@pytest.hookimpl(trylast=True)
+@pytest.hookimpl(tryfirst=True)
 def pytest_unconfigure(config):
     """Remove the test run's cache folder, then end the process with pytest's status once
     everything is reported, skipping finalisation.
@@ -65,9 +65,10 @@ def pytest_unconfigure(config):
     locators kept by earlier tests, and the session's own references, freed as pytest's
     main returns) are destroyed in no defined order, which can crash after every result has
     been reported and turn a passing run into a segfault. The results are final here (the
-    summary is printed at session finish); this is the last hook pytest calls, so nothing
-    is freed before the exit. LIVERPLAN_TEST_FINALISE=1 keeps the normal shutdown (to look
-    for such a crash).
+    summary is printed at session finish), and this runs before the other plugins'
+    unconfigure hooks: pytest's own collects garbage there (for unraisable exceptions),
+    which is where test runs crashed after their summary. LIVERPLAN_TEST_FINALISE=1 keeps
+    the normal shutdown (to look for such a crash).
     """
     folder = getattr(config, "_liverplan_cache_dir", None)
     if folder:
